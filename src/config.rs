@@ -1,0 +1,604 @@
+//! Run configuration: plain serde structs read from TOML, with defaults for every key, unknown
+//! keys rejected, and every value range-checked once after loading (and after CLI overrides).
+//!
+//! Defaults are the values of `../shared/SPEC.md` (the reference implementation's settings where
+//! the SPEC marks them *(ref)*). `Config::default()` is what `configs/default.toml` spells out.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+/// Everything a run needs. Each section has its own defaults, so a TOML file only lists what it
+/// changes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct Config {
+    pub sim: SimConfig,
+    pub sensor: SensorConfig,
+    pub blink: BlinkConfig,
+    pub policy: PolicyConfig,
+    pub eval: EvalConfig,
+}
+
+/// The crowd simulator (SPEC §1). Lengths in metres, times in seconds, speeds in m/s.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SimConfig {
+    /// Simulation time step (s).
+    pub dt: f64,
+    /// Episode time limit (s); reaching it ends the episode as a timeout.
+    pub time_limit_s: f64,
+    /// Robot start and goal are drawn uniformly in [-half_width, half_width]² (m).
+    pub arena_half_width: f64,
+    /// Start and goal are redrawn until at least this far apart (m).
+    pub min_start_goal_distance: f64,
+    #[serde(deserialize_with = "whole_number")]
+    pub human_count: usize,
+    pub human_radius_min: f64,
+    pub human_radius_max: f64,
+    pub human_v_pref_min: f64,
+    pub human_v_pref_max: f64,
+    /// Radius of the circle humans spawn on and cross (m); reference: 6√2.
+    pub circle_radius: f64,
+    /// A spawn (or new goal) closer than r_i + r_j + this to any agent's position or goal is
+    /// redrawn (m).
+    pub spawn_clearance: f64,
+    /// Each human's position noise on the circle is U(-0.5, 0.5)·v_pref·this per axis (m);
+    /// 1.0 reproduces the reference.
+    pub spawn_noise_scale: f64,
+    /// Every this many seconds each human may get a new goal; 0 disables goal changes.
+    pub goal_change_interval_s: f64,
+    /// Probability that a human gets a new goal at each goal-change instant.
+    pub goal_change_probability: f64,
+    /// A human within its own radius of its goal is respawned as a new circle-crossing human.
+    pub respawn_at_goal: bool,
+    pub robot_radius: f64,
+    pub robot_v_max: f64,
+    /// ORCA of the humans among themselves (SPEC §1.1).
+    pub human_orca: OrcaConfig,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        SimConfig {
+            dt: 0.25,
+            time_limit_s: 50.0,
+            arena_half_width: 6.0,
+            min_start_goal_distance: 8.0,
+            human_count: 20,
+            human_radius_min: 0.3,
+            human_radius_max: 0.5,
+            human_v_pref_min: 0.5,
+            human_v_pref_max: 1.5,
+            circle_radius: 6.0 * std::f64::consts::SQRT_2,
+            spawn_clearance: 0.5,
+            spawn_noise_scale: 1.0,
+            goal_change_interval_s: 5.0,
+            goal_change_probability: 0.5,
+            respawn_at_goal: true,
+            robot_radius: 0.3,
+            robot_v_max: 1.0,
+            human_orca: OrcaConfig::default(),
+        }
+    }
+}
+
+impl SimConfig {
+    /// Number of whole steps in the time limit.
+    pub fn max_steps(&self) -> u32 {
+        (self.time_limit_s / self.dt).round().max(1.0) as u32
+    }
+
+    /// Steps between goal-change instants, or `None` when goal changes are off.
+    pub fn goal_change_interval_steps(&self) -> Option<u32> {
+        if self.goal_change_interval_s <= 0.0 {
+            None
+        } else {
+            Some((self.goal_change_interval_s / self.dt).round().max(1.0) as u32)
+        }
+    }
+}
+
+/// ORCA parameters (RVO2 semantics). Reference values: neighbour distance 10 m, time horizon 5 s,
+/// radius padding 0.01 + 0.15 m safety space, every other agent a candidate neighbour.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct OrcaConfig {
+    /// Only agents closer than this (centre to centre, m) are neighbours.
+    pub neighbor_dist: f64,
+    /// At most this many nearest neighbours; 0 means every other agent.
+    #[serde(deserialize_with = "whole_number")]
+    pub max_neighbors: usize,
+    /// Time horizon of the velocity obstacles (s).
+    pub time_horizon: f64,
+    /// Added to every agent's radius inside ORCA (m): the reference's 0.01 + 0.15 safety space.
+    pub radius_padding: f64,
+}
+
+impl Default for OrcaConfig {
+    fn default() -> Self {
+        OrcaConfig {
+            neighbor_dist: 10.0,
+            max_neighbors: 0,
+            time_horizon: 5.0,
+            radius_padding: 0.16,
+        }
+    }
+}
+
+/// The 2-D LiDAR (SPEC §1.2).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SensorConfig {
+    /// Field of view (degrees), centred on the robot heading.
+    pub fov_deg: f64,
+    /// Detection range, measured edge to edge: ‖p_h − p_r‖ − r_h − r_r ≤ range (m).
+    pub range: f64,
+    /// When true, a human whose disc is fully hidden behind a nearer human's disc is not detected.
+    pub occlusion: bool,
+}
+
+impl Default for SensorConfig {
+    fn default() -> Self {
+        SensorConfig {
+            fov_deg: 270.0,
+            range: 5.0,
+            occlusion: false,
+        }
+    }
+}
+
+/// The blink scenario: a repeating cycle whose last `blind_s` seconds detect nothing.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BlinkConfig {
+    pub period_s: f64,
+    pub blind_s: f64,
+}
+
+impl Default for BlinkConfig {
+    fn default() -> Self {
+        BlinkConfig {
+            period_s: 3.0,
+            blind_s: 0.5,
+        }
+    }
+}
+
+/// Which policy drives the robot (SPEC §6). The learned kinds join as their issues land.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum PolicyKind {
+    Orca,
+}
+
+impl PolicyKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            PolicyKind::Orca => "orca",
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PolicyConfig {
+    pub kind: PolicyKind,
+    pub orca: OrcaPolicyConfig,
+}
+
+impl Default for PolicyConfig {
+    fn default() -> Self {
+        PolicyConfig {
+            kind: PolicyKind::Orca,
+            orca: OrcaPolicyConfig::default(),
+        }
+    }
+}
+
+/// The ORCA robot baseline. It sees only what the sensor gives (positions with identities), so
+/// human velocities are estimated and human radii assumed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct OrcaPolicyConfig {
+    pub orca: OrcaConfig,
+    /// Radius the robot assumes for every human (m): the sensor reports no size. Default 0.5,
+    /// the largest radius humans are drawn with, so ORCA never under-estimates a human.
+    pub assumed_human_radius: f64,
+    /// A human no longer detected is extrapolated at its last estimated velocity for this long
+    /// (s), then forgotten.
+    pub memory_s: f64,
+}
+
+impl Default for OrcaPolicyConfig {
+    fn default() -> Self {
+        OrcaPolicyConfig {
+            orca: OrcaConfig::default(),
+            assumed_human_radius: 0.5,
+            memory_s: 1.0,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum Scenario {
+    /// The sensor works at every step.
+    Standard,
+    /// Intermittent total sensor loss (see `[blink]`).
+    Blink,
+}
+
+impl Scenario {
+    pub fn name(self) -> &'static str {
+        match self {
+            Scenario::Standard => "standard",
+            Scenario::Blink => "blink",
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EvalConfig {
+    /// Number of test episodes; episode i is the same scenario for every policy.
+    #[serde(deserialize_with = "whole_number")]
+    pub episodes: usize,
+    /// Base of the test seeds. Test episodes draw from their own seed stream, disjoint from
+    /// training and validation streams (see `sim::seeds`).
+    pub seed: u64,
+    pub scenario: Scenario,
+    /// Worker threads for parallel episodes; 0 uses every core.
+    #[serde(deserialize_with = "whole_number")]
+    pub threads: usize,
+}
+
+impl Default for EvalConfig {
+    fn default() -> Self {
+        EvalConfig {
+            episodes: 500,
+            seed: 0,
+            scenario: Scenario::Standard,
+            threads: 0,
+        }
+    }
+}
+
+/// Reads a count so that a negative or fractional value gets a message with the allowed range
+/// rather than serde's "expected usize".
+fn whole_number<'de, D: serde::Deserializer<'de>>(d: D) -> Result<usize, D::Error> {
+    let v = i64::deserialize(d)?;
+    usize::try_from(v).map_err(|_| {
+        serde::de::Error::custom(format!("{v} is out of range; allowed: a whole number ≥ 0"))
+    })
+}
+
+/// Why a configuration could not be used. Every variant names the file (or the CLI flag) and
+/// the key, so the user can fix it without reading code.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read config file {path}: {source}")]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{origin}: invalid key `{key}`: {message}")]
+    Parse {
+        origin: String,
+        key: String,
+        message: String,
+    },
+    #[error("{origin}: {key} = {value} is out of range; allowed: {allowed}")]
+    OutOfRange {
+        origin: String,
+        key: &'static str,
+        value: String,
+        allowed: String,
+    },
+}
+
+/// A range violation before the origin (file or flag) is known.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RangeViolation {
+    pub key: &'static str,
+    pub value: String,
+    pub allowed: String,
+}
+
+impl fmt::Display for RangeViolation {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "{} = {} is out of range; allowed: {}",
+            self.key, self.value, self.allowed
+        )
+    }
+}
+
+impl RangeViolation {
+    pub fn with_origin(self, origin: impl Into<String>) -> ConfigError {
+        ConfigError::OutOfRange {
+            origin: origin.into(),
+            key: self.key,
+            value: self.value,
+            allowed: self.allowed,
+        }
+    }
+}
+
+/// Collects range checks in declaration order and keeps the first violation.
+struct Checker {
+    first: Option<RangeViolation>,
+}
+
+impl Checker {
+    fn fail(&mut self, key: &'static str, value: String, allowed: String) {
+        if self.first.is_none() {
+            self.first = Some(RangeViolation {
+                key,
+                value,
+                allowed,
+            });
+        }
+    }
+
+    /// `lo ≤ v ≤ hi` (finite).
+    fn closed(&mut self, key: &'static str, v: f64, lo: f64, hi: f64) {
+        if !(v.is_finite() && v >= lo && v <= hi) {
+            self.fail(key, format!("{v}"), format!("{lo} ≤ value ≤ {hi}"));
+        }
+    }
+
+    /// `lo < v ≤ hi` (finite).
+    fn open_closed(&mut self, key: &'static str, v: f64, lo: f64, hi: f64) {
+        if !(v.is_finite() && v > lo && v <= hi) {
+            self.fail(key, format!("{v}"), format!("{lo} < value ≤ {hi}"));
+        }
+    }
+
+    fn count(&mut self, key: &'static str, v: usize, lo: usize, hi: usize) {
+        if v < lo || v > hi {
+            self.fail(
+                key,
+                format!("{v}"),
+                format!("whole number {lo} ≤ value ≤ {hi}"),
+            );
+        }
+    }
+
+    fn at_least(&mut self, key: &'static str, v: f64, lo: f64, lo_key: &str) {
+        if !(v.is_finite() && v >= lo) {
+            self.fail(key, format!("{v}"), format!("value ≥ {lo_key} ({lo})"));
+        }
+    }
+
+    fn orca(&mut self, keys: [&'static str; 4], o: &OrcaConfig) {
+        self.open_closed(keys[0], o.neighbor_dist, 0.0, 1e3);
+        self.count(keys[1], o.max_neighbors, 0, 10_000);
+        self.open_closed(keys[2], o.time_horizon, 0.0, 1e3);
+        self.closed(keys[3], o.radius_padding, 0.0, 10.0);
+    }
+}
+
+impl Config {
+    /// Reads, parses and validates a TOML file. Unknown keys, wrong types and out-of-range
+    /// values are errors naming the file and the key.
+    pub fn load(path: &Path) -> Result<Config, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let origin = path.display().to_string();
+        let config = Config::parse(&text, &origin)?;
+        config.validate().map_err(|v| v.with_origin(origin))?;
+        Ok(config)
+    }
+
+    /// Parses TOML text without range checks; `origin` names the source in errors.
+    pub fn parse(text: &str, origin: &str) -> Result<Config, ConfigError> {
+        let parse_error = |key: String, message: String| ConfigError::Parse {
+            origin: origin.to_string(),
+            key,
+            message,
+        };
+        let deserializer = toml::Deserializer::parse(text)
+            .map_err(|e| parse_error("<document>".into(), e.to_string()))?;
+        serde_path_to_error::deserialize(deserializer).map_err(|e| {
+            let key = e.path().to_string();
+            let mut inner = e.into_inner();
+            inner.set_input(Some(text));
+            parse_error(key, inner.to_string().trim_end().to_string())
+        })
+    }
+
+    /// The resolved configuration as TOML, saved next to every run's outputs.
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).expect("a Config always serialises to TOML")
+    }
+
+    /// Checks every value against its allowed range; returns the first violation.
+    pub fn validate(&self) -> Result<(), RangeViolation> {
+        let mut c = Checker { first: None };
+        let s = &self.sim;
+        c.open_closed("sim.dt", s.dt, 0.0, 10.0);
+        c.at_least("sim.time_limit_s", s.time_limit_s, s.dt, "sim.dt");
+        c.closed("sim.time_limit_s", s.time_limit_s, 0.0, 1e6);
+        c.open_closed("sim.arena_half_width", s.arena_half_width, 0.0, 1e3);
+        // Start and goal must fit in the square: the diagonal is 2√2·half_width.
+        let max_sep = 2.0 * std::f64::consts::SQRT_2 * s.arena_half_width;
+        c.closed(
+            "sim.min_start_goal_distance",
+            s.min_start_goal_distance,
+            0.0,
+            0.9 * max_sep,
+        );
+        c.count("sim.human_count", s.human_count, 0, 1000);
+        c.open_closed("sim.human_radius_min", s.human_radius_min, 0.0, 10.0);
+        c.at_least(
+            "sim.human_radius_max",
+            s.human_radius_max,
+            s.human_radius_min,
+            "sim.human_radius_min",
+        );
+        c.closed("sim.human_radius_max", s.human_radius_max, 0.0, 10.0);
+        c.closed("sim.human_v_pref_min", s.human_v_pref_min, 0.0, 100.0);
+        c.at_least(
+            "sim.human_v_pref_max",
+            s.human_v_pref_max,
+            s.human_v_pref_min,
+            "sim.human_v_pref_min",
+        );
+        c.closed("sim.human_v_pref_max", s.human_v_pref_max, 0.0, 100.0);
+        c.open_closed("sim.circle_radius", s.circle_radius, 0.0, 1e3);
+        c.closed("sim.spawn_clearance", s.spawn_clearance, 0.0, 100.0);
+        c.closed("sim.spawn_noise_scale", s.spawn_noise_scale, 0.0, 100.0);
+        c.closed(
+            "sim.goal_change_interval_s",
+            s.goal_change_interval_s,
+            0.0,
+            1e6,
+        );
+        c.closed(
+            "sim.goal_change_probability",
+            s.goal_change_probability,
+            0.0,
+            1.0,
+        );
+        c.open_closed("sim.robot_radius", s.robot_radius, 0.0, 10.0);
+        c.open_closed("sim.robot_v_max", s.robot_v_max, 0.0, 100.0);
+        c.orca(
+            [
+                "sim.human_orca.neighbor_dist",
+                "sim.human_orca.max_neighbors",
+                "sim.human_orca.time_horizon",
+                "sim.human_orca.radius_padding",
+            ],
+            &s.human_orca,
+        );
+        c.closed("sensor.fov_deg", self.sensor.fov_deg, 0.0, 360.0);
+        c.closed("sensor.range", self.sensor.range, 0.0, 1e3);
+        c.open_closed("blink.period_s", self.blink.period_s, 0.0, 1e6);
+        c.closed(
+            "blink.blind_s",
+            self.blink.blind_s,
+            0.0,
+            self.blink.period_s.max(0.0),
+        );
+        let o = &self.policy.orca;
+        c.orca(
+            [
+                "policy.orca.orca.neighbor_dist",
+                "policy.orca.orca.max_neighbors",
+                "policy.orca.orca.time_horizon",
+                "policy.orca.orca.radius_padding",
+            ],
+            &o.orca,
+        );
+        c.closed(
+            "policy.orca.assumed_human_radius",
+            o.assumed_human_radius,
+            0.0,
+            10.0,
+        );
+        c.closed("policy.orca.memory_s", o.memory_s, 0.0, 1e3);
+        c.count("eval.episodes", self.eval.episodes, 1, 10_000_000);
+        c.count("eval.threads", self.eval.threads, 0, 1024);
+        match c.first {
+            Some(v) => Err(v),
+            None => Ok(()),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse_err(text: &str) -> String {
+        let config = Config::parse(text, "test.toml");
+        match config {
+            Err(e) => e.to_string(),
+            Ok(c) => match c.validate() {
+                Err(v) => v.with_origin("test.toml").to_string(),
+                Ok(()) => panic!("expected an error for {text:?}"),
+            },
+        }
+    }
+
+    #[test]
+    fn empty_file_gives_spec_defaults() {
+        let c = Config::parse("", "x").unwrap();
+        assert_eq!(c, Config::default());
+        assert_eq!(c.sim.max_steps(), 200);
+        assert_eq!(c.sim.goal_change_interval_steps(), Some(20));
+        assert!((c.sim.circle_radius - 8.485_281_374).abs() < 1e-6);
+        c.validate().unwrap();
+    }
+
+    #[test]
+    fn shipped_default_config_equals_built_in_defaults() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/default.toml");
+        assert_eq!(Config::load(&path).unwrap(), Config::default());
+    }
+
+    #[test]
+    fn unknown_key_is_named_with_its_table() {
+        let msg = parse_err("[sensor]\nfovv = 120\n");
+        assert!(msg.contains("test.toml"), "{msg}");
+        assert!(msg.contains("sensor.fovv"), "{msg}");
+        assert!(msg.contains("unknown field"), "{msg}");
+    }
+
+    #[test]
+    fn wrong_type_is_named() {
+        let msg = parse_err("[sim]\ndt = \"fast\"\n");
+        assert!(msg.contains("sim.dt"), "{msg}");
+        assert!(msg.contains("line 2"), "{msg}");
+    }
+
+    #[test]
+    fn negative_human_count_is_rejected_with_the_key() {
+        let msg = parse_err("[sim]\nhuman_count = -3\n");
+        assert!(msg.contains("sim.human_count"), "{msg}");
+        assert!(msg.contains("whole number ≥ 0"), "{msg}");
+    }
+
+    #[test]
+    fn out_of_range_values_name_key_and_range() {
+        let msg = parse_err("[sensor]\nfov_deg = 400.0\n");
+        assert!(msg.contains("sensor.fov_deg = 400"), "{msg}");
+        assert!(msg.contains("0 ≤ value ≤ 360"), "{msg}");
+        let msg = parse_err("[sim]\ndt = 0.0\n");
+        assert!(msg.contains("sim.dt = 0"), "{msg}");
+        let msg = parse_err("[blink]\nperiod_s = 1.0\nblind_s = 2.0\n");
+        assert!(msg.contains("blink.blind_s"), "{msg}");
+        let msg = parse_err("[sim]\nhuman_radius_min = 0.5\nhuman_radius_max = 0.4\n");
+        assert!(msg.contains("sim.human_radius_max"), "{msg}");
+    }
+
+    #[test]
+    fn fov_bounds_are_inclusive() {
+        for fov in [0.0, 360.0] {
+            let mut c = Config::default();
+            c.sensor.fov_deg = fov;
+            c.validate().unwrap();
+        }
+    }
+
+    #[test]
+    fn unknown_policy_kind_lists_the_known_ones() {
+        let msg = parse_err("[policy]\nkind = \"teleport\"\n");
+        assert!(msg.contains("policy.kind"), "{msg}");
+        assert!(msg.contains("orca"), "{msg}");
+    }
+
+    #[test]
+    fn resolved_config_round_trips_through_toml() {
+        let mut c = Config::default();
+        c.sensor.fov_deg = 123.0;
+        c.eval.scenario = Scenario::Blink;
+        let back = Config::parse(&c.to_toml(), "round-trip").unwrap();
+        assert_eq!(back, c);
+    }
+}

@@ -1,0 +1,232 @@
+//! Plain 2-D vector arithmetic in metres (positions) and metres per second (velocities).
+//!
+//! A tiny `Copy` struct instead of a nalgebra type: the simulator's inner loops only need
+//! dot/cross products and norms, and a plain struct keeps them allocation-free and obvious.
+
+use std::ops::{Add, AddAssign, Div, Mul, Neg, Sub, SubAssign};
+
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Vec2 {
+    pub x: f64,
+    pub y: f64,
+}
+
+impl Vec2 {
+    pub const ZERO: Vec2 = Vec2 { x: 0.0, y: 0.0 };
+
+    pub const fn new(x: f64, y: f64) -> Self {
+        Vec2 { x, y }
+    }
+
+    /// Unit vector at `angle` radians from +x.
+    pub fn from_angle(angle: f64) -> Self {
+        Vec2::new(angle.cos(), angle.sin())
+    }
+
+    pub fn dot(self, other: Vec2) -> f64 {
+        self.x * other.x + self.y * other.y
+    }
+
+    /// 2-D cross product (determinant of the 2×2 matrix [self, other]).
+    pub fn det(self, other: Vec2) -> f64 {
+        self.x * other.y - self.y * other.x
+    }
+
+    pub fn norm_sq(self) -> f64 {
+        self.dot(self)
+    }
+
+    pub fn norm(self) -> f64 {
+        self.norm_sq().sqrt()
+    }
+
+    /// Unit vector in the same direction; the zero vector stays zero.
+    pub fn normalized(self) -> Vec2 {
+        let n = self.norm();
+        if n > 0.0 { self / n } else { Vec2::ZERO }
+    }
+
+    /// Direction in radians in (-π, π].
+    pub fn angle(self) -> f64 {
+        self.y.atan2(self.x)
+    }
+
+    /// Rescales to length `max_len` when longer; shorter vectors are returned unchanged.
+    pub fn clamp_norm(self, max_len: f64) -> Vec2 {
+        let n_sq = self.norm_sq();
+        if n_sq > max_len * max_len {
+            self * (max_len / n_sq.sqrt())
+        } else {
+            self
+        }
+    }
+
+    pub fn distance(self, other: Vec2) -> f64 {
+        (self - other).norm()
+    }
+
+    pub fn is_finite(self) -> bool {
+        self.x.is_finite() && self.y.is_finite()
+    }
+}
+
+impl Add for Vec2 {
+    type Output = Vec2;
+    fn add(self, o: Vec2) -> Vec2 {
+        Vec2::new(self.x + o.x, self.y + o.y)
+    }
+}
+
+impl AddAssign for Vec2 {
+    fn add_assign(&mut self, o: Vec2) {
+        self.x += o.x;
+        self.y += o.y;
+    }
+}
+
+impl Sub for Vec2 {
+    type Output = Vec2;
+    fn sub(self, o: Vec2) -> Vec2 {
+        Vec2::new(self.x - o.x, self.y - o.y)
+    }
+}
+
+impl SubAssign for Vec2 {
+    fn sub_assign(&mut self, o: Vec2) {
+        self.x -= o.x;
+        self.y -= o.y;
+    }
+}
+
+impl Mul<f64> for Vec2 {
+    type Output = Vec2;
+    fn mul(self, s: f64) -> Vec2 {
+        Vec2::new(self.x * s, self.y * s)
+    }
+}
+
+impl Mul<Vec2> for f64 {
+    type Output = Vec2;
+    fn mul(self, v: Vec2) -> Vec2 {
+        v * self
+    }
+}
+
+impl Div<f64> for Vec2 {
+    type Output = Vec2;
+    fn div(self, s: f64) -> Vec2 {
+        Vec2::new(self.x / s, self.y / s)
+    }
+}
+
+impl Neg for Vec2 {
+    type Output = Vec2;
+    fn neg(self) -> Vec2 {
+        Vec2::new(-self.x, -self.y)
+    }
+}
+
+/// Wraps an angle in radians to (-π, π].
+pub fn wrap_angle(a: f64) -> f64 {
+    let two_pi = std::f64::consts::TAU;
+    let mut r = a % two_pi;
+    if r > std::f64::consts::PI {
+        r -= two_pi;
+    } else if r <= -std::f64::consts::PI {
+        r += two_pi;
+    }
+    r
+}
+
+/// Earliest time `s` in `[0, horizon]` at which a point starting at `p0` (relative position, m)
+/// moving with constant relative velocity `v` (m/s) comes strictly closer than `radius` to the
+/// origin, or `None` if it never does within the horizon.
+///
+/// Used for collision (relative motion of two discs, `radius` = sum of radii) and for goal
+/// reaching (robot centre against the goal point, `radius` = robot radius): both are checked
+/// along the whole step rather than only at its end points.
+pub fn first_entry_time(p0: Vec2, v: Vec2, radius: f64, horizon: f64) -> Option<f64> {
+    let r_sq = radius * radius;
+    let c = p0.norm_sq() - r_sq;
+    if c < 0.0 {
+        return Some(0.0);
+    }
+    let a = v.norm_sq();
+    if a == 0.0 {
+        return None;
+    }
+    let b = p0.dot(v);
+    if b >= 0.0 {
+        // Moving apart (or tangentially): the distance only grows from its start value.
+        return None;
+    }
+    let disc = b * b - a * c;
+    if disc <= 0.0 {
+        // The closest approach only touches (or misses) the circle: the gap never goes negative.
+        return None;
+    }
+    let s = (-b - disc.sqrt()) / a;
+    if s <= horizon { Some(s.max(0.0)) } else { None }
+}
+
+/// Smallest distance (m) from the origin of a point moving from `p0` with velocity `v` during
+/// `[0, horizon]`.
+pub fn closest_approach(p0: Vec2, v: Vec2, horizon: f64) -> f64 {
+    let a = v.norm_sq();
+    if a == 0.0 {
+        return p0.norm();
+    }
+    let s = (-p0.dot(v) / a).clamp(0.0, horizon);
+    (p0 + v * s).norm()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wrap_angle_maps_into_half_open_interval() {
+        use std::f64::consts::PI;
+        assert!((wrap_angle(3.0 * PI) - PI).abs() < 1e-12);
+        assert!((wrap_angle(-PI) - PI).abs() < 1e-12);
+        assert!((wrap_angle(0.5) - 0.5).abs() < 1e-12);
+        assert!((wrap_angle(-2.0 * PI - 0.5) + 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn clamp_norm_rescales_only_long_vectors() {
+        assert_eq!(Vec2::new(0.3, 0.4).clamp_norm(1.0), Vec2::new(0.3, 0.4));
+        let v = Vec2::new(3.0, 4.0).clamp_norm(1.0);
+        assert!((v.norm() - 1.0).abs() < 1e-12);
+        assert!((v.x - 0.6).abs() < 1e-12);
+    }
+
+    #[test]
+    fn first_entry_time_finds_pass_through_inside_the_step() {
+        // Starts 2 m to the left, moves right at 16 m/s: passes through a 0.5 m circle at
+        // s = 1.5 / 16 although both end points of a 0.25 s step are outside it.
+        let s = first_entry_time(Vec2::new(-2.0, 0.0), Vec2::new(16.0, 0.0), 0.5, 0.25).unwrap();
+        assert!((s - 1.5 / 16.0).abs() < 1e-12);
+        assert!(closest_approach(Vec2::new(-2.0, 0.0), Vec2::new(16.0, 0.0), 0.25) < 1e-12);
+    }
+
+    #[test]
+    fn first_entry_time_ignores_misses_and_receding_motion() {
+        assert_eq!(
+            first_entry_time(Vec2::new(-2.0, 1.0), Vec2::new(16.0, 0.0), 0.5, 0.25),
+            None
+        );
+        assert_eq!(
+            first_entry_time(Vec2::new(2.0, 0.0), Vec2::new(1.0, 0.0), 0.5, 0.25),
+            None
+        );
+        assert_eq!(
+            first_entry_time(Vec2::new(-2.0, 0.0), Vec2::new(1.0, 0.0), 0.5, 0.25),
+            None
+        );
+        assert_eq!(
+            first_entry_time(Vec2::new(0.1, 0.0), Vec2::ZERO, 0.5, 0.25),
+            Some(0.0)
+        );
+    }
+}
