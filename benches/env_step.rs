@@ -1,1 +1,66 @@
-fn main() {}
+//! Simulator throughput: one environment step (20 humans, 270° FoV, sensor and intrusion
+//! bookkeeping, no network) and the 20-agent ORCA solve alone.
+//!
+//! Run: `cargo bench --bench env_step`.
+
+use std::hint::black_box;
+
+use bnbrl::config::{Config, Scenario};
+use bnbrl::eval::runner::EpisodeRunner;
+use bnbrl::sim::Vec2;
+use bnbrl::sim::orca::{self, OrcaAgent, OrcaParams, OrcaWorkspace};
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+
+fn env_step(c: &mut Criterion) {
+    let config = Config::default();
+    let mut runner = EpisodeRunner::new(&config, Scenario::Standard, false);
+    let mut seed = 0;
+    runner.reset(seed);
+    let mut group = c.benchmark_group("env");
+    group.throughput(Throughput::Elements(1));
+    group.bench_function("step_20_humans_fov270", |b| {
+        b.iter(|| {
+            // Straight to the goal: a cheap, policy-free action. Episodes that end are reset
+            // (and their intrusion look-ahead completed), as a training loop would.
+            let robot = runner.world().robot;
+            let action = (robot.goal - robot.position).normalized();
+            if runner.step(black_box(action)).is_some() {
+                black_box(runner.finish(0, seed));
+                seed += 1;
+                runner.reset(seed);
+            }
+        })
+    });
+    group.finish();
+}
+
+fn orca_only(c: &mut Criterion) {
+    let config = Config::default();
+    let mut runner = EpisodeRunner::new(&config, Scenario::Standard, false);
+    runner.reset(1);
+    // A mid-episode crowd: 40 steps in.
+    for _ in 0..40 {
+        runner.step(Vec2::ZERO);
+    }
+    let agents: Vec<OrcaAgent> = runner
+        .world()
+        .humans
+        .iter()
+        .map(|h| OrcaAgent {
+            position: h.position,
+            velocity: h.velocity,
+            pref_velocity: (h.goal - h.position).normalized(),
+            radius: h.radius + 0.16,
+            max_speed: h.v_pref,
+        })
+        .collect();
+    let params = OrcaParams::from_config(&config.sim.human_orca, config.sim.dt);
+    let mut ws = OrcaWorkspace::default();
+    let mut out = vec![Vec2::ZERO; agents.len()];
+    c.bench_function("orca/step_velocities_20_agents", |b| {
+        b.iter(|| orca::step_velocities(black_box(&agents), &params, &mut ws, &mut out))
+    });
+}
+
+criterion_group!(benches, env_step, orca_only);
+criterion_main!(benches);

@@ -207,7 +207,8 @@ pub struct OrcaPolicyConfig {
     /// the largest radius humans are drawn with, so ORCA never under-estimates a human.
     pub assumed_human_radius: f64,
     /// A human no longer detected is extrapolated at its last estimated velocity for this long
-    /// (s), then forgotten.
+    /// (s), then forgotten. Default 2 s: on validation seeds (not the test seeds) 0, 1 and 2 s
+    /// gave SR 47, 61 and 66 % at 270°.
     pub memory_s: f64,
 }
 
@@ -216,7 +217,7 @@ impl Default for OrcaPolicyConfig {
         OrcaPolicyConfig {
             orca: OrcaConfig::default(),
             assumed_human_radius: 0.5,
-            memory_s: 1.0,
+            memory_s: 2.0,
         }
     }
 }

@@ -1,7 +1,12 @@
 //! bnbrl: belief-aided navigation among humans in LiDAR blind spots.
 //!
 //! Modules follow the mission's data flow, each depending only on the ones before it:
-//! `config → sim → sensor → policy → eval → cli`.
+//! `config → sim → sensor → policy → eval → cli`. (The predictor, belief tracker, networks and
+//! PPO slot in between `sensor` and `eval` as their issues land.)
 
+pub mod cli;
 pub mod config;
+pub mod eval;
+pub mod policy;
+pub mod sensor;
 pub mod sim;

@@ -183,6 +183,30 @@ pub fn closest_approach(p0: Vec2, v: Vec2, horizon: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// The analytic entry time agrees with dense sampling of the motion: before it the
+        /// point is outside, right after it inside; with no entry, no sample is inside.
+        #[test]
+        fn first_entry_time_agrees_with_sampling(
+            px in -3.0..3.0f64, py in -3.0..3.0f64, vx in -8.0..8.0f64, vy in -8.0..8.0f64, r in 0.1..1.0f64,
+        ) {
+            let (p0, v, horizon) = (Vec2::new(px, py), Vec2::new(vx, vy), 0.25);
+            let inside = |s: f64| (p0 + v * s).norm() < r;
+            let samples: Vec<f64> = (0..=2000).map(|k| horizon * k as f64 / 2000.0).collect();
+            match first_entry_time(p0, v, r, horizon) {
+                Some(t) => {
+                    prop_assert!((0.0..=horizon).contains(&t));
+                    prop_assert!(samples.iter().filter(|s| **s < t - 1e-9).all(|s| !inside(*s)));
+                    prop_assert!(t == 0.0 || (p0 + v * t).norm() <= r + 1e-9);
+                }
+                None => prop_assert!(samples.iter().all(|s| !inside(*s) || (p0 + v * *s).norm() > r - 1e-9)),
+            }
+            let d = closest_approach(p0, v, horizon);
+            prop_assert!(samples.iter().all(|s| (p0 + v * *s).norm() >= d - 1e-9));
+        }
+    }
 
     #[test]
     fn wrap_angle_maps_into_half_open_interval() {

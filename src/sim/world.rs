@@ -288,7 +288,7 @@ impl World {
         }
         self.steps += 1;
         if let Some(every) = self.goal_change_every
-            && self.steps % every == 0
+            && self.steps.is_multiple_of(every)
         {
             for slot in 0..self.humans.len() {
                 let change =

@@ -1,0 +1,331 @@
+//! Command-line interface: argument parsing and the subcommands' top-level flow.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use clap::{Args, Parser, Subcommand};
+
+use crate::config::{Config, PolicyKind, Scenario};
+use crate::eval::{self, EvalOptions, metrics};
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "bnbrl",
+    version,
+    about = "Belief-aided robot navigation among humans in LiDAR blind spots: crowd simulator, \
+             baselines, training and evaluation",
+    long_about = None
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Evaluate a policy on the fixed test episodes and print (and optionally save) its metrics.
+    Eval(EvalArgs),
+    /// Draw one recorded episode (from `eval --record DIR`) as an SVG.
+    Render(RenderArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    /// TOML configuration; keys it omits take their defaults (see configs/default.toml).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Policy to evaluate (overrides policy.kind).
+    #[arg(long, value_enum)]
+    pub policy: Option<PolicyKind>,
+    /// `standard`, or `blink` (intermittent sensor loss; also runs standard for the Δ columns).
+    #[arg(long, value_enum)]
+    pub scenario: Option<Scenario>,
+    /// Sensor field of view in degrees, 0 to 360 (overrides sensor.fov_deg).
+    #[arg(long, value_name = "DEG", allow_negative_numbers = true)]
+    pub fov: Option<f64>,
+    /// Number of test episodes (default 500); episode i is the same scenario for every policy.
+    #[arg(long, value_name = "N")]
+    pub episodes: Option<usize>,
+    /// Base seed of the test episodes (default 0; test seeds never overlap training seeds).
+    #[arg(long, value_name = "SEED")]
+    pub seed: Option<u64>,
+    /// Write one CSV row per (policy, scenario, FoV) here; the resolved config goes beside it.
+    #[arg(long, value_name = "PATH")]
+    pub csv: Option<PathBuf>,
+    /// Append to the CSV instead of replacing it (its header must match).
+    #[arg(long, requires = "csv")]
+    pub append: bool,
+    /// Write every episode's trajectory (robot, humans, detections) as CSV into this folder.
+    #[arg(long, value_name = "DIR")]
+    pub record: Option<PathBuf>,
+    /// Worker threads (default: every core).
+    #[arg(long, value_name = "N")]
+    pub threads: Option<usize>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct RenderArgs {
+    /// An episode CSV written by `eval --record DIR` (DIR/episode_0000.csv, …).
+    pub episode: PathBuf,
+    /// Output SVG (default: the episode file with .svg).
+    #[arg(long, value_name = "FILE")]
+    pub out: Option<PathBuf>,
+    /// Steps at which to draw the agents and the FoV wedge, e.g. `--at 0,20,40` (default: four
+    /// evenly spaced instants).
+    #[arg(long, value_name = "STEPS", value_delimiter = ',')]
+    pub at: Vec<u32>,
+    /// FoV of the wedge in degrees (default: the run's config.toml beside the episode).
+    #[arg(long, value_name = "DEG")]
+    pub fov: Option<f64>,
+}
+
+/// `println!` that reports a closed stdout (e.g. piped into `head`) as an error instead of
+/// panicking.
+macro_rules! say {
+    ($($arg:tt)*) => {
+        writeln!(std::io::stdout().lock(), $($arg)*)?
+    };
+}
+
+pub fn run() -> Result<()> {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Eval(args) => run_eval(&args),
+        Command::Render(args) => run_render(&args),
+    }
+}
+
+/// Loads the config file (or the defaults), applies the command-line overrides and validates
+/// the result once. A violation names the flag when a flag set the value.
+pub fn resolve_eval_config(args: &EvalArgs) -> Result<Config> {
+    let (mut config, origin) = match &args.config {
+        Some(path) => (Config::load(path)?, path.display().to_string()),
+        None => (Config::default(), "built-in defaults".to_string()),
+    };
+    let mut flags: Vec<(&str, &str)> = Vec::new();
+    if let Some(kind) = args.policy {
+        config.policy.kind = kind;
+    }
+    if let Some(scenario) = args.scenario {
+        config.eval.scenario = scenario;
+    }
+    if let Some(fov) = args.fov {
+        config.sensor.fov_deg = fov;
+        flags.push(("sensor.fov_deg", "--fov"));
+    }
+    if let Some(n) = args.episodes {
+        config.eval.episodes = n;
+        flags.push(("eval.episodes", "--episodes"));
+    }
+    if let Some(seed) = args.seed {
+        config.eval.seed = seed;
+    }
+    if let Some(threads) = args.threads {
+        config.eval.threads = threads;
+        flags.push(("eval.threads", "--threads"));
+    }
+    config.validate().map_err(|v| {
+        let origin = flags
+            .iter()
+            .find(|(key, _)| *key == v.key)
+            .map_or(origin.clone(), |(_, flag)| {
+                format!("command-line flag {flag}")
+            });
+        v.with_origin(origin)
+    })?;
+    Ok(config)
+}
+
+fn run_eval(args: &EvalArgs) -> Result<()> {
+    let config = resolve_eval_config(args)?;
+    let policy = config.policy.kind.name();
+    let fov = config.sensor.fov_deg;
+    let scenario = config.eval.scenario;
+    let progress = !args.quiet;
+    if let Some(dir) = &args.record {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        save_config(&config, &dir.join("config.toml"))?;
+    }
+    let started = std::time::Instant::now();
+    let run = |s: Scenario, record_dir: Option<&Path>| -> Result<metrics::EvalRow> {
+        let results = eval::evaluate(
+            &config,
+            s,
+            &EvalOptions {
+                record_dir,
+                progress,
+            },
+        )?;
+        Ok(metrics::EvalRow::new(
+            policy,
+            s.name(),
+            fov,
+            config.eval.seed,
+            &metrics::summarize(&results),
+        ))
+    };
+    let rows = match scenario {
+        Scenario::Standard => vec![run(Scenario::Standard, args.record.as_deref())?],
+        Scenario::Blink => {
+            let standard = run(Scenario::Standard, None)?;
+            let blink =
+                run(Scenario::Blink, args.record.as_deref())?.with_deltas_against(&standard);
+            vec![standard, blink]
+        }
+    };
+    let elapsed = started.elapsed().as_secs_f64();
+    say!("{}", eval::format_table(&rows));
+    say!(
+        "{} test episode(s) per scenario, seed {}, {:.2} s on {} thread(s). Paper SR: SPEC §9 (seed Fig. 2 / Table I).",
+        config.eval.episodes,
+        config.eval.seed,
+        elapsed,
+        if config.eval.threads == 0 {
+            rayon::current_num_threads()
+        } else {
+            config.eval.threads
+        }
+    );
+    if let Some(path) = &args.csv {
+        eval::write_rows(path, &rows, args.append)?;
+        let config_path = config_path_beside(path, policy, scenario, fov);
+        save_config(&config, &config_path)?;
+        say!(
+            "wrote {} (resolved config: {})",
+            path.display(),
+            config_path.display()
+        );
+    }
+    if let Some(dir) = &args.record {
+        say!(
+            "recorded {} episode(s) in {} (draw one with `bnbrl render`)",
+            config.eval.episodes,
+            dir.display()
+        );
+    }
+    Ok(())
+}
+
+/// `results/x.csv` → `results/x.configs/<policy>_<scenario>_fov<deg>.toml`: one resolved
+/// config per row written, so appended sweeps keep the provenance of every row.
+fn config_path_beside(csv: &Path, policy: &str, scenario: Scenario, fov: f64) -> PathBuf {
+    let stem = csv
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "eval".into());
+    let dir = csv
+        .parent()
+        .unwrap_or(Path::new(""))
+        .join(format!("{stem}.configs"));
+    dir.join(format!("{policy}_{}_fov{fov}.toml", scenario.name()))
+}
+
+fn save_config(config: &Config, path: &Path) -> Result<()> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
+    std::fs::write(path, config.to_toml())
+        .with_context(|| format!("cannot write {}", path.display()))
+}
+
+fn run_render(args: &RenderArgs) -> Result<()> {
+    if let Some(fov) = args.fov {
+        anyhow::ensure!(
+            (0.0..=360.0).contains(&fov),
+            "--fov {fov} is out of range; allowed: 0 ≤ value ≤ 360"
+        );
+    }
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| args.episode.with_extension("svg"));
+    eval::render::render_file(&args.episode, &out, args.at.clone(), args.fov)?;
+    say!("wrote {}", out.display());
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(args: &[&str]) -> EvalArgs {
+        let cli =
+            Cli::try_parse_from(std::iter::once("bnbrl").chain(args.iter().copied())).unwrap();
+        match cli.command {
+            Command::Eval(a) => a,
+            Command::Render(_) => panic!("expected eval"),
+        }
+    }
+
+    #[test]
+    fn flags_override_the_config_and_bad_flags_are_named() {
+        let c = resolve_eval_config(&parse(&[
+            "eval",
+            "--fov",
+            "120",
+            "--scenario",
+            "blink",
+            "--episodes",
+            "7",
+        ]))
+        .unwrap();
+        assert_eq!(
+            (c.sensor.fov_deg, c.eval.scenario, c.eval.episodes),
+            (120.0, Scenario::Blink, 7)
+        );
+        let err = resolve_eval_config(&parse(&["eval", "--fov", "400"]))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("--fov") && err.contains("sensor.fov_deg") && err.contains("360"),
+            "{err}"
+        );
+        let err = resolve_eval_config(&parse(&["eval", "--episodes", "0"]))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("--episodes"), "{err}");
+    }
+
+    #[test]
+    fn config_files_of_appended_rows_do_not_collide() {
+        let a = config_path_beside(
+            Path::new("results/sweep.csv"),
+            "orca",
+            Scenario::Standard,
+            120.0,
+        );
+        let b = config_path_beside(
+            Path::new("results/sweep.csv"),
+            "orca",
+            Scenario::Standard,
+            150.0,
+        );
+        assert_ne!(a, b);
+        assert_eq!(
+            a,
+            Path::new("results/sweep.configs/orca_standard_fov120.toml")
+        );
+    }
+
+    #[test]
+    fn every_subcommand_has_help() {
+        use clap::CommandFactory;
+        let mut cmd = Cli::command();
+        cmd.build();
+        for sub in cmd.get_subcommands() {
+            assert!(sub.get_about().is_some(), "{} has no help", sub.get_name());
+            for arg in sub.get_arguments().filter(|a| a.get_id() != "help") {
+                assert!(
+                    arg.get_help().is_some(),
+                    "{} --{} has no help",
+                    sub.get_name(),
+                    arg.get_id()
+                );
+            }
+        }
+    }
+}

@@ -1,0 +1,292 @@
+//! Episode results and the table metrics of SPEC §8: SR with its 95 % Wilson interval, CR, TR,
+//! NT and PL over successful episodes, ITR, and the mean minimum distance during intrusions.
+
+use serde::{Deserialize, Serialize};
+
+use crate::sim::Outcome;
+
+/// Everything the tables need from one episode.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EpisodeResult {
+    /// Index in the test set (episode i is the same scenario for every policy).
+    pub index: usize,
+    pub seed: u64,
+    pub outcome: Outcome,
+    /// Steps until the episode ended.
+    pub steps: u32,
+    /// Episode time at its end (s): steps · dt.
+    pub time_s: f64,
+    /// Distance the robot travelled (m), the final step included.
+    pub path_length: f64,
+    /// Decision steps (observations acted on).
+    pub decision_steps: u32,
+    /// Decision steps at which some detected human intruded within the threshold of the
+    /// robot's position during the next K steps.
+    pub intrusion_steps: u32,
+    /// Sum over intrusion steps of the minimum intruding distance (m).
+    pub intrusion_min_dist_sum: f64,
+    /// Smallest robot–human gap over the episode (m, edge to edge; negative on collision).
+    pub min_gap: f64,
+}
+
+impl EpisodeResult {
+    /// This episode's ITR (%).
+    pub fn intrusion_pct(&self) -> f64 {
+        if self.decision_steps == 0 {
+            0.0
+        } else {
+            100.0 * f64::from(self.intrusion_steps) / f64::from(self.decision_steps)
+        }
+    }
+}
+
+/// Aggregate metrics over a set of episodes. Rates are percentages.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Summary {
+    pub episodes: usize,
+    pub sr_pct: f64,
+    pub sr_ci_pct: (f64, f64),
+    pub cr_pct: f64,
+    pub tr_pct: f64,
+    /// Mean time to goal over successful episodes (s); `None` without successes.
+    pub nt_s: Option<f64>,
+    /// Mean path length over successful episodes (m); `None` without successes.
+    pub pl_m: Option<f64>,
+    /// Mean over episodes of each episode's intrusion percentage.
+    pub itr_pct: f64,
+    /// Mean over all intrusion steps of the minimum intruding distance (m); `None` without
+    /// intrusions.
+    pub intrusion_min_dist_m: Option<f64>,
+}
+
+/// z for a two-sided 95 % interval.
+pub const Z_95: f64 = 1.959_963_984_540_054;
+
+/// Wilson score interval for `successes` out of `n` (fractions in [0, 1]).
+pub fn wilson_interval(successes: usize, n: usize, z: f64) -> (f64, f64) {
+    if n == 0 {
+        return (0.0, 1.0);
+    }
+    let n = n as f64;
+    let p = successes as f64 / n;
+    let z2 = z * z;
+    let centre = (p + z2 / (2.0 * n)) / (1.0 + z2 / n);
+    let half = z / (1.0 + z2 / n) * (p * (1.0 - p) / n + z2 / (4.0 * n * n)).sqrt();
+    ((centre - half).max(0.0), (centre + half).min(1.0))
+}
+
+fn mean(values: impl Iterator<Item = f64>) -> Option<f64> {
+    let (sum, n) = values.fold((0.0, 0usize), |(s, n), v| (s + v, n + 1));
+    (n > 0).then(|| sum / n as f64)
+}
+
+pub fn summarize(results: &[EpisodeResult]) -> Summary {
+    let n = results.len();
+    let count = |o: Outcome| results.iter().filter(|r| r.outcome == o).count();
+    let pct = |k: usize| {
+        if n == 0 {
+            0.0
+        } else {
+            100.0 * k as f64 / n as f64
+        }
+    };
+    let successes = count(Outcome::Success);
+    let (lo, hi) = wilson_interval(successes, n, Z_95);
+    let succeeded = || results.iter().filter(|r| r.outcome == Outcome::Success);
+    let intrusions: u32 = results.iter().map(|r| r.intrusion_steps).sum();
+    let intrusion_dist: f64 = results.iter().map(|r| r.intrusion_min_dist_sum).sum();
+    Summary {
+        episodes: n,
+        sr_pct: pct(successes),
+        sr_ci_pct: (100.0 * lo, 100.0 * hi),
+        cr_pct: pct(count(Outcome::Collision)),
+        tr_pct: pct(count(Outcome::Timeout)),
+        nt_s: mean(succeeded().map(|r| r.time_s)),
+        pl_m: mean(succeeded().map(|r| r.path_length)),
+        itr_pct: mean(results.iter().map(|r| r.intrusion_pct())).unwrap_or(0.0),
+        intrusion_min_dist_m: (intrusions > 0).then(|| intrusion_dist / f64::from(intrusions)),
+    }
+}
+
+/// One row of the evaluation CSV: one (policy, scenario, FoV). The Δ columns are filled for
+/// blink rows (blink minus the same policy's standard run) and empty otherwise.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EvalRow {
+    pub policy: String,
+    pub scenario: String,
+    pub fov_deg: f64,
+    pub episodes: usize,
+    pub seed: u64,
+    pub sr_pct: f64,
+    pub sr_ci_low_pct: f64,
+    pub sr_ci_high_pct: f64,
+    pub cr_pct: f64,
+    pub tr_pct: f64,
+    pub nt_s: Option<f64>,
+    pub pl_m: Option<f64>,
+    pub itr_pct: f64,
+    pub intrusion_min_dist_m: Option<f64>,
+    pub delta_sr_pct: Option<f64>,
+    pub delta_cr_pct: Option<f64>,
+    pub delta_tr_pct: Option<f64>,
+    pub delta_nt_s: Option<f64>,
+    pub delta_pl_m: Option<f64>,
+    pub delta_itr_pct: Option<f64>,
+    pub delta_intrusion_min_dist_m: Option<f64>,
+}
+
+/// The CSV header, kept stable for scripts (checked by a test).
+pub const CSV_HEADER: &str = "policy,scenario,fov_deg,episodes,seed,sr_pct,sr_ci_low_pct,sr_ci_high_pct,cr_pct,tr_pct,nt_s,pl_m,itr_pct,intrusion_min_dist_m,delta_sr_pct,delta_cr_pct,delta_tr_pct,delta_nt_s,delta_pl_m,delta_itr_pct,delta_intrusion_min_dist_m";
+
+fn diff(a: Option<f64>, b: Option<f64>) -> Option<f64> {
+    Some(a? - b?)
+}
+
+impl EvalRow {
+    pub fn new(policy: &str, scenario: &str, fov_deg: f64, seed: u64, s: &Summary) -> Self {
+        EvalRow {
+            policy: policy.to_string(),
+            scenario: scenario.to_string(),
+            fov_deg,
+            episodes: s.episodes,
+            seed,
+            sr_pct: s.sr_pct,
+            sr_ci_low_pct: s.sr_ci_pct.0,
+            sr_ci_high_pct: s.sr_ci_pct.1,
+            cr_pct: s.cr_pct,
+            tr_pct: s.tr_pct,
+            nt_s: s.nt_s,
+            pl_m: s.pl_m,
+            itr_pct: s.itr_pct,
+            intrusion_min_dist_m: s.intrusion_min_dist_m,
+            delta_sr_pct: None,
+            delta_cr_pct: None,
+            delta_tr_pct: None,
+            delta_nt_s: None,
+            delta_pl_m: None,
+            delta_itr_pct: None,
+            delta_intrusion_min_dist_m: None,
+        }
+    }
+
+    /// Fills the Δ columns with this row minus `reference` (the standard scenario).
+    pub fn with_deltas_against(mut self, reference: &EvalRow) -> Self {
+        self.delta_sr_pct = Some(self.sr_pct - reference.sr_pct);
+        self.delta_cr_pct = Some(self.cr_pct - reference.cr_pct);
+        self.delta_tr_pct = Some(self.tr_pct - reference.tr_pct);
+        self.delta_nt_s = diff(self.nt_s, reference.nt_s);
+        self.delta_pl_m = diff(self.pl_m, reference.pl_m);
+        self.delta_itr_pct = Some(self.itr_pct - reference.itr_pct);
+        self.delta_intrusion_min_dist_m =
+            diff(self.intrusion_min_dist_m, reference.intrusion_min_dist_m);
+        self
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn episode(
+        outcome: Outcome,
+        steps: u32,
+        path_length: f64,
+        intrusion_steps: u32,
+        dist_sum: f64,
+    ) -> EpisodeResult {
+        EpisodeResult {
+            index: 0,
+            seed: 0,
+            outcome,
+            steps,
+            time_s: f64::from(steps) * 0.25,
+            path_length,
+            decision_steps: steps,
+            intrusion_steps,
+            intrusion_min_dist_sum: dist_sum,
+            min_gap: 1.0,
+        }
+    }
+
+    #[test]
+    fn wilson_interval_matches_hand_computed_values() {
+        // 8 of 10: centre (0.8 + 0.19208)/1.38415 = 0.71674, half 0.22707 (z = 1.96).
+        let (lo, hi) = wilson_interval(8, 10, Z_95);
+        assert!(
+            (lo - 0.4902).abs() < 1e-3 && (hi - 0.9433).abs() < 1e-3,
+            "({lo}, {hi})"
+        );
+        // Edge cases stay inside [0, 1] and are not degenerate.
+        let (lo, hi) = wilson_interval(0, 20, Z_95);
+        assert_eq!(lo, 0.0);
+        assert!((hi - 0.1611).abs() < 1e-3);
+        let (lo, hi) = wilson_interval(20, 20, Z_95);
+        assert!((lo - 0.8389).abs() < 1e-3 && hi == 1.0);
+    }
+
+    #[test]
+    fn rates_and_success_only_means_on_hand_built_episodes() {
+        let results = [
+            episode(Outcome::Success, 40, 11.0, 4, 2.0),   // ITR 10 %
+            episode(Outcome::Success, 60, 15.0, 0, 0.0),   // ITR 0 %
+            episode(Outcome::Collision, 20, 5.0, 10, 3.0), // ITR 50 %
+            episode(Outcome::Timeout, 200, 30.0, 0, 0.0),  // ITR 0 %
+        ];
+        let s = summarize(&results);
+        assert_eq!(s.episodes, 4);
+        assert_eq!((s.sr_pct, s.cr_pct, s.tr_pct), (50.0, 25.0, 25.0));
+        assert_eq!(s.nt_s, Some(12.5)); // (10 s + 15 s) / 2, successes only
+        assert_eq!(s.pl_m, Some(13.0)); // (11 + 15) / 2, successes only
+        assert!((s.itr_pct - 15.0).abs() < 1e-12); // mean of 10, 0, 50, 0
+        assert!((s.intrusion_min_dist_m.unwrap() - 5.0 / 14.0).abs() < 1e-12);
+        let (lo, hi) = wilson_interval(2, 4, Z_95);
+        assert_eq!(s.sr_ci_pct, (100.0 * lo, 100.0 * hi));
+    }
+
+    #[test]
+    fn no_successes_leave_nt_and_pl_empty() {
+        let s = summarize(&[episode(Outcome::Collision, 10, 2.0, 0, 0.0)]);
+        assert_eq!((s.nt_s, s.pl_m, s.intrusion_min_dist_m), (None, None, None));
+    }
+
+    #[test]
+    fn csv_header_is_stable() {
+        let row = EvalRow::new(
+            "orca",
+            "standard",
+            270.0,
+            0,
+            &summarize(&[episode(Outcome::Success, 4, 1.0, 0, 0.0)]),
+        );
+        let mut w = csv::Writer::from_writer(vec![]);
+        w.serialize(&row).unwrap();
+        let text = String::from_utf8(w.into_inner().unwrap()).unwrap();
+        assert_eq!(text.lines().next().unwrap(), CSV_HEADER);
+        assert!(
+            text.lines().nth(1).unwrap().ends_with(",,,,,,,"),
+            "standard rows leave the Δ columns empty"
+        );
+    }
+
+    #[test]
+    fn deltas_are_blink_minus_standard() {
+        let standard = EvalRow::new(
+            "orca",
+            "standard",
+            270.0,
+            0,
+            &summarize(&[episode(Outcome::Success, 40, 10.0, 0, 0.0)]),
+        );
+        let blink_summary = summarize(&[
+            episode(Outcome::Success, 48, 12.0, 0, 0.0),
+            episode(Outcome::Collision, 8, 2.0, 0, 0.0),
+        ]);
+        let blink =
+            EvalRow::new("orca", "blink", 270.0, 0, &blink_summary).with_deltas_against(&standard);
+        assert_eq!(blink.delta_sr_pct, Some(-50.0));
+        assert_eq!(blink.delta_cr_pct, Some(50.0));
+        assert_eq!(blink.delta_nt_s, Some(2.0));
+        assert_eq!(blink.delta_pl_m, Some(2.0));
+        assert_eq!(blink.delta_intrusion_min_dist_m, None);
+    }
+}

@@ -1,0 +1,323 @@
+//! Evaluation (SPEC §8): the fixed test episodes run in parallel, their metrics, the summary
+//! table, the CSV rows, trajectory recordings and their rendering.
+
+pub mod intrusion;
+pub mod metrics;
+pub mod paper;
+pub mod record;
+pub mod render;
+pub mod runner;
+
+use std::path::Path;
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::time::Duration;
+
+use anyhow::{Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::config::{Config, Scenario};
+use crate::policy;
+use crate::sim::Outcome;
+use crate::sim::seeds::{SeedPurpose, episode_seed};
+use metrics::{EpisodeResult, EvalRow};
+use runner::EpisodeRunner;
+
+/// How an evaluation runs, beyond the configuration itself.
+#[derive(Debug, Clone, Default)]
+pub struct EvalOptions<'a> {
+    /// Folder for per-episode trajectory CSVs, or none.
+    pub record_dir: Option<&'a Path>,
+    /// Show a progress bar (on stderr, and only on a terminal).
+    pub progress: bool,
+}
+
+/// Seed of test episode `index` for base seed `base`: the same scenario for every policy.
+pub fn test_episode_seed(base: u64, index: usize) -> u64 {
+    episode_seed(SeedPurpose::Test, base, index as u64)
+}
+
+/// Runs `config.eval.episodes` test episodes of `scenario` with the configured policy on
+/// `config.eval.threads` threads. Results come back in episode order.
+pub fn evaluate(
+    config: &Config,
+    scenario: Scenario,
+    opts: &EvalOptions,
+) -> Result<Vec<EpisodeResult>> {
+    let n = config.eval.episodes;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(config.eval.threads)
+        .build()
+        .context("cannot start the evaluation thread pool")?;
+    if let Some(dir) = opts.record_dir {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
+    let bar = if opts.progress {
+        ProgressBar::new(n as u64)
+    } else {
+        ProgressBar::hidden()
+    };
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{prefix} [{bar:30}] {pos}/{len} episodes  {elapsed}<{eta}  {msg}",
+        )
+        .expect("valid template")
+        .progress_chars("=> "),
+    );
+    bar.set_prefix(format!(
+        "{} {} fov {}°",
+        config.policy.kind.name(),
+        scenario.name(),
+        config.sensor.fov_deg
+    ));
+    bar.enable_steady_tick(Duration::from_millis(250));
+    let started = std::time::Instant::now();
+    let successes = AtomicUsize::new(0);
+    let steps = AtomicU64::new(0);
+    let record = opts.record_dir.is_some();
+
+    let results: Result<Vec<EpisodeResult>> = pool.install(|| {
+        (0..n)
+            .into_par_iter()
+            .map_init(
+                || {
+                    (
+                        EpisodeRunner::new(config, scenario, record),
+                        policy::build(config),
+                    )
+                },
+                |(runner, policy), index| {
+                    let seed = test_episode_seed(config.eval.seed, index);
+                    let result = runner.run(policy.as_mut(), index, seed);
+                    if let (Some(dir), Some(rec)) = (opts.record_dir, runner.recording()) {
+                        rec.write_csv(&dir.join(record::episode_file_name(index)))?;
+                    }
+                    let done = bar.position() + 1;
+                    let ok = successes.fetch_add(
+                        usize::from(result.outcome == Outcome::Success),
+                        Ordering::Relaxed,
+                    ) + usize::from(result.outcome == Outcome::Success);
+                    let total_steps = steps.fetch_add(u64::from(result.steps), Ordering::Relaxed)
+                        + u64::from(result.steps);
+                    let sps = total_steps as f64 / started.elapsed().as_secs_f64().max(1e-9);
+                    bar.set_message(format!(
+                        "SR {:.1}%  {:.0} steps/s",
+                        100.0 * ok as f64 / done as f64,
+                        sps
+                    ));
+                    bar.inc(1);
+                    Ok(result)
+                },
+            )
+            .collect()
+    });
+    bar.finish_and_clear();
+    let results = results?;
+    if let Some(dir) = opts.record_dir {
+        write_episode_index(&dir.join("episodes.csv"), &results)?;
+    }
+    Ok(results)
+}
+
+#[derive(Serialize)]
+struct EpisodeIndexRow {
+    episode: usize,
+    seed: u64,
+    outcome: &'static str,
+    steps: u32,
+    time_s: f64,
+    path_length_m: f64,
+    itr_pct: f64,
+    min_gap_m: f64,
+}
+
+/// One line per episode beside the recordings: which episode ended how.
+fn write_episode_index(path: &Path, results: &[EpisodeResult]) -> Result<()> {
+    let mut w = csv::Writer::from_path(path)
+        .with_context(|| format!("cannot create {}", path.display()))?;
+    for r in results {
+        w.serialize(EpisodeIndexRow {
+            episode: r.index,
+            seed: r.seed,
+            outcome: r.outcome.name(),
+            steps: r.steps,
+            time_s: r.time_s,
+            path_length_m: r.path_length,
+            itr_pct: r.intrusion_pct(),
+            min_gap_m: r.min_gap,
+        })?;
+    }
+    w.flush()?;
+    Ok(())
+}
+
+fn opt(v: Option<f64>, digits: usize) -> String {
+    v.map_or_else(|| "-".to_string(), |x| format!("{x:.digits$}"))
+}
+
+fn signed(v: Option<f64>, digits: usize) -> String {
+    v.map_or_else(|| "-".to_string(), |x| format!("{x:+.digits$}"))
+}
+
+/// The human-readable summary table of evaluation rows, with the paper's figure beside ours
+/// where SPEC §9 has one.
+pub fn format_table(rows: &[EvalRow]) -> String {
+    let mut out = String::new();
+    out.push_str(&format!(
+        "{:<12} {:<9} {:>5} {:>21} {:>6} {:>6} {:>7} {:>7} {:>6} {:>8} {:>9}\n",
+        "policy",
+        "scenario",
+        "FoV",
+        "SR % [95% CI]",
+        "CR %",
+        "TR %",
+        "NT s",
+        "PL m",
+        "ITR %",
+        "d_int m",
+        "paper SR"
+    ));
+    for r in rows {
+        let paper = match r.scenario.as_str() {
+            "blink" if (r.fov_deg - 270.0).abs() < 1e-9 => {
+                paper::blink(&r.policy).map(|b| b.sr_pct)
+            }
+            "standard" => paper::sr_at_fov(&r.policy, r.fov_deg),
+            _ => None,
+        };
+        out.push_str(&format!(
+            "{:<12} {:<9} {:>5} {:>21} {:>6.1} {:>6.1} {:>7} {:>7} {:>6.2} {:>8} {:>9}\n",
+            r.policy,
+            r.scenario,
+            r.fov_deg,
+            format!(
+                "{:.1} [{:.1}, {:.1}]",
+                r.sr_pct, r.sr_ci_low_pct, r.sr_ci_high_pct
+            ),
+            r.cr_pct,
+            r.tr_pct,
+            opt(r.nt_s, 2),
+            opt(r.pl_m, 2),
+            r.itr_pct,
+            opt(r.intrusion_min_dist_m, 3),
+            opt(paper, 0),
+        ));
+        if r.delta_sr_pct.is_some() {
+            out.push_str(&format!(
+                "{:<12} {:<9} {:>5} {:>21} {:>6} {:>6} {:>7} {:>7} {:>6} {:>8}\n",
+                "",
+                "Δ vs std",
+                "",
+                signed(r.delta_sr_pct, 1),
+                signed(r.delta_cr_pct, 1),
+                signed(r.delta_tr_pct, 1),
+                signed(r.delta_nt_s, 2),
+                signed(r.delta_pl_m, 2),
+                signed(r.delta_itr_pct, 2),
+                signed(r.delta_intrusion_min_dist_m, 3),
+            ));
+        }
+    }
+    out
+}
+
+/// Writes rows to `path`; with `append`, adds them to an existing file after checking that its
+/// header is this version's.
+pub fn write_rows(path: &Path, rows: &[EvalRow], append: bool) -> Result<()> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
+    let existing = append
+        && path.exists()
+        && std::fs::metadata(path)
+            .map(|m| m.len() > 0)
+            .unwrap_or(false);
+    if existing {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read {}", path.display()))?;
+        let header = text.lines().next().unwrap_or("");
+        anyhow::ensure!(
+            header == metrics::CSV_HEADER,
+            "cannot append to {}: its header is not the evaluation header of this version\n  found:    {header}\n  expected: {}",
+            path.display(),
+            metrics::CSV_HEADER
+        );
+    }
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .write(true)
+        .append(existing)
+        .truncate(!existing)
+        .open(path)
+        .with_context(|| format!("cannot open {}", path.display()))?;
+    let mut w = csv::WriterBuilder::new()
+        .has_headers(!existing)
+        .from_writer(file);
+    for row in rows {
+        w.serialize(row)?;
+    }
+    w.flush()
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parallel_evaluation_equals_serial_evaluation() {
+        let mut config = Config::default();
+        config.eval.episodes = 6;
+        config.eval.threads = 1;
+        let serial = evaluate(&config, Scenario::Standard, &EvalOptions::default()).unwrap();
+        config.eval.threads = 2;
+        let parallel = evaluate(&config, Scenario::Standard, &EvalOptions::default()).unwrap();
+        assert_eq!(serial, parallel);
+        assert_eq!(
+            serial.iter().map(|r| r.index).collect::<Vec<_>>(),
+            (0..6).collect::<Vec<_>>()
+        );
+    }
+
+    #[test]
+    fn appending_checks_the_header_and_keeps_old_rows() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("sub/eval.csv");
+        let results = [EpisodeResult {
+            index: 0,
+            seed: 1,
+            outcome: Outcome::Success,
+            steps: 40,
+            time_s: 10.0,
+            path_length: 9.0,
+            decision_steps: 40,
+            intrusion_steps: 0,
+            intrusion_min_dist_sum: 0.0,
+            min_gap: 0.5,
+        }];
+        let row = EvalRow::new("orca", "standard", 270.0, 0, &metrics::summarize(&results));
+        write_rows(&path, std::slice::from_ref(&row), true).unwrap();
+        write_rows(&path, std::slice::from_ref(&row), true).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert_eq!(text.lines().count(), 3, "{text}");
+        write_rows(&path, std::slice::from_ref(&row), false).unwrap();
+        assert_eq!(std::fs::read_to_string(&path).unwrap().lines().count(), 2);
+        std::fs::write(&path, "something,else\n").unwrap();
+        let err = write_rows(&path, &[row], true).unwrap_err().to_string();
+        assert!(err.contains("header"), "{err}");
+    }
+
+    #[test]
+    fn table_shows_the_paper_figure_and_blink_deltas() {
+        let s = metrics::summarize(&[]);
+        let standard = EvalRow::new("orca", "standard", 270.0, 0, &s);
+        let blink = EvalRow::new("orca", "blink", 270.0, 0, &s).with_deltas_against(&standard);
+        let table = format_table(&[standard, blink]);
+        let lines: Vec<&str> = table.lines().collect();
+        assert!(lines[1].trim_end().ends_with("64"), "{table}");
+        assert!(lines[2].trim_end().ends_with("63"), "{table}");
+        assert!(lines[3].contains("Δ vs std"), "{table}");
+    }
+}

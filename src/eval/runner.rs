@@ -1,0 +1,174 @@
+//! One environment as the evaluation (and later training) loop drives it: the world, the
+//! sensor, the intrusion bookkeeping and an optional trajectory recording. A step allocates
+//! nothing unless recording is on.
+
+use crate::config::{Config, Scenario};
+use crate::eval::intrusion::{INTRUSION_HORIZON, IntrusionTracker};
+use crate::eval::metrics::EpisodeResult;
+use crate::eval::record::Recording;
+use crate::policy::{Observation, Policy};
+use crate::sensor::{Lidar, Scan};
+use crate::sim::{Outcome, Vec2, World};
+
+pub struct EpisodeRunner {
+    world: World,
+    lidar: Lidar,
+    scan: Scan,
+    intrusion: IntrusionTracker,
+    path_length: f64,
+    min_gap: f64,
+    recording: Option<Recording>,
+}
+
+impl EpisodeRunner {
+    pub fn new(config: &Config, scenario: Scenario, record: bool) -> Self {
+        let world = World::new(&config.sim);
+        EpisodeRunner {
+            lidar: Lidar::new(&config.sensor, scenario, &config.blink),
+            scan: Scan::default(),
+            intrusion: IntrusionTracker::new(config.sim.human_count),
+            path_length: 0.0,
+            min_gap: f64::INFINITY,
+            recording: record.then(Recording::default),
+            world,
+        }
+    }
+
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    pub fn scan(&self) -> &Scan {
+        &self.scan
+    }
+
+    /// Starts the episode of `seed` and takes the first scan.
+    pub fn reset(&mut self, seed: u64) {
+        self.world.reset(seed);
+        self.intrusion.reset();
+        self.path_length = 0.0;
+        self.min_gap = f64::INFINITY;
+        self.lidar.scan(&self.world, &mut self.scan);
+        if let Some(r) = &mut self.recording {
+            r.clear();
+            r.push_state(&self.world, &self.scan);
+        }
+    }
+
+    pub fn observation(&self) -> Observation<'_> {
+        Observation::new(&self.world, &self.scan)
+    }
+
+    /// Applies the robot's command for one step and scans the new state. Returns the outcome
+    /// once the episode has ended.
+    pub fn step(&mut self, action: Vec2) -> Option<Outcome> {
+        self.intrusion
+            .begin_step(self.world.robot.position, &self.scan, &self.world.humans);
+        let report = self.world.step(action);
+        self.intrusion.observe(&self.world.humans);
+        self.path_length += report.robot_distance;
+        self.min_gap = self.min_gap.min(report.min_gap);
+        self.lidar.scan(&self.world, &mut self.scan);
+        if let Some(r) = &mut self.recording {
+            r.push_state(&self.world, &self.scan);
+        }
+        report.outcome
+    }
+
+    /// Completes the intrusion look-ahead by advancing the crowd alone, and returns the
+    /// episode's result. Call once the episode has ended.
+    pub fn finish(&mut self, index: usize, seed: u64) -> EpisodeResult {
+        let outcome = self
+            .world
+            .outcome()
+            .expect("finish() is called after the episode ended");
+        let steps = self.world.steps();
+        let time_s = self.world.time();
+        for _ in 0..INTRUSION_HORIZON {
+            if !self.intrusion.has_open_windows() {
+                break;
+            }
+            self.world.step_crowd_only();
+            self.intrusion.observe(&self.world.humans);
+        }
+        EpisodeResult {
+            index,
+            seed,
+            outcome,
+            steps,
+            time_s,
+            path_length: self.path_length,
+            decision_steps: self.intrusion.decision_steps,
+            intrusion_steps: self.intrusion.intrusion_steps,
+            intrusion_min_dist_sum: self.intrusion.min_dist_sum,
+            min_gap: self.min_gap,
+        }
+    }
+
+    /// The recorded states of the current episode, when recording is on.
+    pub fn recording(&self) -> Option<&Recording> {
+        self.recording.as_ref()
+    }
+
+    /// Runs a whole episode of `seed` with `policy`.
+    pub fn run(&mut self, policy: &mut dyn Policy, index: usize, seed: u64) -> EpisodeResult {
+        self.reset(seed);
+        policy.reset();
+        loop {
+            let action = policy.act(&self.observation());
+            if self.step(action).is_some() {
+                return self.finish(index, seed);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::policy;
+
+    #[test]
+    fn episode_runs_to_an_outcome_and_counts_every_decision_step() {
+        let config = Config::default();
+        let mut runner = EpisodeRunner::new(&config, Scenario::Standard, false);
+        let mut p = policy::build(&config);
+        let r = runner.run(p.as_mut(), 0, 11);
+        assert_eq!(r.decision_steps, r.steps);
+        assert!(r.steps >= 1 && r.steps <= 200);
+        assert!((r.time_s - f64::from(r.steps) * 0.25).abs() < 1e-12);
+        assert!(r.path_length > 0.0 && r.path_length <= f64::from(r.steps) * 0.25 + 1e-9);
+        assert!(r.intrusion_steps <= r.decision_steps);
+        if r.outcome == Outcome::Collision {
+            assert!(r.min_gap < 0.0);
+        } else {
+            assert!(r.min_gap >= 0.0);
+        }
+    }
+
+    #[test]
+    fn episodes_are_reproducible_and_independent_of_runner_history() {
+        let config = Config::default();
+        let mut p = policy::build(&config);
+        let mut fresh = EpisodeRunner::new(&config, Scenario::Blink, false);
+        let a = fresh.run(p.as_mut(), 3, 99);
+        let mut used = EpisodeRunner::new(&config, Scenario::Blink, false);
+        used.run(p.as_mut(), 0, 5);
+        used.run(p.as_mut(), 1, 6);
+        let b = used.run(p.as_mut(), 3, 99);
+        assert_eq!(a, b);
+    }
+
+    #[test]
+    fn recording_holds_one_state_per_step_plus_the_initial_one() {
+        let config = Config::default();
+        let mut runner = EpisodeRunner::new(&config, Scenario::Standard, true);
+        let mut p = policy::build(&config);
+        let r = runner.run(p.as_mut(), 0, 4);
+        let rec = runner.recording().unwrap();
+        assert_eq!(
+            rec.rows.len(),
+            (r.steps as usize + 1) * (1 + config.sim.human_count)
+        );
+    }
+}

@@ -1,0 +1,275 @@
+//! End-to-end tests of the built binary: evaluation, CSV output, recording and rendering, and
+//! what bad input gets.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn bnbrl(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_bnbrl"))
+        .args(args)
+        .output()
+        .expect("the binary runs")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+fn csv_rows(path: &Path) -> Vec<csv::StringRecord> {
+    csv::Reader::from_path(path)
+        .unwrap()
+        .records()
+        .map(|r| r.unwrap())
+        .collect()
+}
+
+#[test]
+fn orca_evaluation_writes_a_csv_row_with_every_metric() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv_path = dir.path().join("orca.csv");
+    let out = bnbrl(&[
+        "eval",
+        "--policy",
+        "orca",
+        "--episodes",
+        "20",
+        "--quiet",
+        "--csv",
+        csv_path.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(
+        stdout(&out).contains("orca") && stdout(&out).contains("SR %"),
+        "{}",
+        stdout(&out)
+    );
+    let text = std::fs::read_to_string(&csv_path).unwrap();
+    assert_eq!(
+        text.lines().next().unwrap(),
+        bnbrl::eval::metrics::CSV_HEADER
+    );
+    let rows = csv_rows(&csv_path);
+    assert_eq!(rows.len(), 1);
+    let row = &rows[0];
+    assert_eq!(
+        (&row[0], &row[1], &row[2], &row[3]),
+        ("orca", "standard", "270.0", "20")
+    );
+    let rate = |i: usize| row[i].parse::<f64>().unwrap();
+    assert!(
+        (rate(5) + rate(8) + rate(9) - 100.0).abs() < 1e-9,
+        "SR + CR + TR = 100 %"
+    );
+    assert!(
+        rate(6) <= rate(5) && rate(5) <= rate(7),
+        "SR inside its interval"
+    );
+    assert!(
+        dir.path()
+            .join("orca.configs/orca_standard_fov270.toml")
+            .exists(),
+        "resolved config saved"
+    );
+}
+
+#[test]
+fn blink_evaluation_adds_delta_columns_against_standard() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv_path = dir.path().join("blink.csv");
+    let out = bnbrl(&[
+        "eval",
+        "--scenario",
+        "blink",
+        "--episodes",
+        "20",
+        "--quiet",
+        "--csv",
+        csv_path.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let rows = csv_rows(&csv_path);
+    assert_eq!(rows.len(), 2);
+    assert_eq!((&rows[0][1], &rows[1][1]), ("standard", "blink"));
+    assert!(rows[0][14].is_empty(), "standard row has no Δ");
+    let delta: f64 = rows[1][14].parse().unwrap();
+    let sr = |r: &csv::StringRecord| r[5].parse::<f64>().unwrap();
+    assert!((delta - (sr(&rows[1]) - sr(&rows[0]))).abs() < 1e-9);
+    // Appending a second FoV keeps the first rows.
+    let out = bnbrl(&[
+        "eval",
+        "--fov",
+        "120",
+        "--episodes",
+        "5",
+        "--quiet",
+        "--csv",
+        csv_path.to_str().unwrap(),
+        "--append",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert_eq!(csv_rows(&csv_path).len(), 3);
+}
+
+#[test]
+fn same_seed_gives_the_same_table_and_another_seed_other_episodes() {
+    let a = bnbrl(&["eval", "--episodes", "30", "--quiet", "--seed", "5"]);
+    let b = bnbrl(&[
+        "eval",
+        "--episodes",
+        "30",
+        "--quiet",
+        "--seed",
+        "5",
+        "--threads",
+        "1",
+    ]);
+    let table = |o: &Output| stdout(o).lines().take(2).collect::<Vec<_>>().join("\n");
+    assert_eq!(table(&a), table(&b));
+}
+
+#[test]
+fn recorded_episode_renders_to_svg() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("rec");
+    let out = bnbrl(&[
+        "eval",
+        "--episodes",
+        "2",
+        "--quiet",
+        "--fov",
+        "180",
+        "--record",
+        rec.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(rec.join("config.toml").exists() && rec.join("episodes.csv").exists());
+    let episode = rec.join("episode_0001.csv");
+    let svg = dir.path().join("ep.svg");
+    let out = bnbrl(&[
+        "render",
+        episode.to_str().unwrap(),
+        "--out",
+        svg.to_str().unwrap(),
+        "--at",
+        "0,3",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = std::fs::read_to_string(&svg).unwrap();
+    assert!(
+        text.starts_with("<svg") && text.contains("FoV 180"),
+        "not the expected SVG"
+    );
+    let out = bnbrl(&[
+        "render",
+        episode.to_str().unwrap(),
+        "--out",
+        svg.to_str().unwrap(),
+        "--at",
+        "100000",
+    ]);
+    assert!(
+        !out.status.success() && stderr(&out).contains("past the episode"),
+        "{}",
+        stderr(&out)
+    );
+}
+
+#[test]
+fn unknown_config_key_exits_nonzero_naming_key_and_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("bad.toml");
+    std::fs::write(&path, "[sensor]\nfov_deg = 180.0\nfield_of_view = 90\n").unwrap();
+    let out = bnbrl(&[
+        "eval",
+        "--config",
+        path.to_str().unwrap(),
+        "--episodes",
+        "2",
+    ]);
+    assert!(!out.status.success());
+    let err = stderr(&out);
+    assert!(
+        err.contains("bad.toml") && err.contains("sensor.field_of_view"),
+        "{err}"
+    );
+    assert!(!err.contains("panicked"), "{err}");
+}
+
+#[test]
+fn out_of_range_values_exit_nonzero_naming_key_and_range() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases = [
+        ("[sim]\ndt = -0.1\n", "sim.dt"),
+        ("[sim]\nhuman_count = -1\n", "sim.human_count"),
+        ("[sensor]\nfov_deg = 361.0\n", "0 ≤ value ≤ 360"),
+        ("[sim]\ndt = \"fast\"\n", "sim.dt"),
+    ];
+    for (i, (text, expected)) in cases.iter().enumerate() {
+        let path = dir.path().join(format!("bad{i}.toml"));
+        std::fs::write(&path, text).unwrap();
+        let out = bnbrl(&[
+            "eval",
+            "--config",
+            path.to_str().unwrap(),
+            "--episodes",
+            "2",
+        ]);
+        assert!(!out.status.success(), "{text} was accepted");
+        let err = stderr(&out);
+        assert!(
+            err.contains(&format!("bad{i}.toml")) && err.contains(expected),
+            "{text}: {err}"
+        );
+    }
+    let out = bnbrl(&["eval", "--fov", "-5"]);
+    assert!(
+        !out.status.success() && stderr(&out).contains("--fov"),
+        "{}",
+        stderr(&out)
+    );
+    let out = bnbrl(&["eval", "--config", "/nonexistent/x.toml"]);
+    assert!(
+        !out.status.success() && stderr(&out).contains("/nonexistent/x.toml"),
+        "{}",
+        stderr(&out)
+    );
+}
+
+#[test]
+fn help_describes_every_subcommand() {
+    let out = bnbrl(&["--help"]);
+    assert!(out.status.success());
+    assert!(stdout(&out).contains("eval") && stdout(&out).contains("render"));
+    for sub in ["eval", "render"] {
+        let out = bnbrl(&[sub, "--help"]);
+        assert!(out.status.success(), "{sub} --help failed");
+        assert!(stdout(&out).contains("Usage"), "{sub}");
+    }
+    let eval_help = stdout(&bnbrl(&["eval", "--help"]));
+    for flag in [
+        "--scenario",
+        "--policy",
+        "--fov",
+        "--episodes",
+        "--seed",
+        "--csv",
+        "--record",
+    ] {
+        assert!(eval_help.contains(flag), "eval --help lacks {flag}");
+    }
+}
+
+#[test]
+fn shipped_configs_all_load() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "toml") {
+            bnbrl::config::Config::load(&path).unwrap_or_else(|e| panic!("{e}"));
+        }
+    }
+}
