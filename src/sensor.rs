@@ -128,6 +128,9 @@ impl Lidar {
         out.blind = self.is_blind(time_s);
         out.detected.clear();
         out.humans.clear();
+        // Room for every human once, so later scans allocate nothing.
+        out.detected.reserve(world.humans.len());
+        out.humans.reserve(world.humans.len());
         for (id, h) in world.humans.iter().enumerate() {
             let relative = h.position - robot.position;
             let visible = !out.blind

@@ -47,10 +47,18 @@ impl OrcaRobot {
     /// Folds the scan into the tracks and drops those unseen for longer than the memory.
     fn update_tracks(&mut self, obs: &Observation) {
         let now = obs.time_s;
+        // One track slot per human slot of the scan, sized once (no allocation per step).
+        let slots = obs
+            .scan
+            .detected
+            .len()
+            .max(obs.scan.humans.iter().map(|h| h.id + 1).max().unwrap_or(0));
+        if self.tracks.len() < slots {
+            self.tracks.resize(slots, None);
+            self.neighbours.reserve(slots);
+            self.ws.reserve(slots);
+        }
         for h in &obs.scan.humans {
-            if self.tracks.len() <= h.id {
-                self.tracks.resize(h.id + 1, None);
-            }
             let slot = &mut self.tracks[h.id];
             let velocity = match slot {
                 Some(t) if t.generation == h.generation && now - t.seen_at > TIME_EPS => {
@@ -79,7 +87,7 @@ impl Policy for OrcaRobot {
     }
 
     fn reset(&mut self) {
-        self.tracks.clear();
+        self.tracks.fill(None);
     }
 
     fn act(&mut self, obs: &Observation) -> Vec2 {
@@ -226,7 +234,7 @@ mod tests {
         act(&mut p, 1.0, robot_at_origin(goal), &[]);
         assert!(p.neighbours.is_empty());
         p.reset();
-        assert!(p.tracks.is_empty());
+        assert!(p.tracks.iter().all(Option::is_none));
     }
 
     #[test]

@@ -74,11 +74,18 @@ pub struct OrcaWorkspace {
 
 impl OrcaWorkspace {
     pub fn with_capacity(agents: usize) -> Self {
-        OrcaWorkspace {
-            neighbors: Vec::with_capacity(agents),
-            lines: Vec::with_capacity(agents),
-            proj_lines: Vec::with_capacity(agents),
-        }
+        let mut ws = OrcaWorkspace::default();
+        ws.reserve(agents);
+        ws
+    }
+
+    /// Makes room for solves among up to `agents` agents, so they allocate nothing.
+    pub fn reserve(&mut self, agents: usize) {
+        self.neighbors
+            .reserve(agents.saturating_sub(self.neighbors.len()));
+        self.lines.reserve(agents.saturating_sub(self.lines.len()));
+        self.proj_lines
+            .reserve(agents.saturating_sub(self.proj_lines.len()));
     }
 }
 

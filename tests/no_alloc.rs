@@ -1,0 +1,51 @@
+//! The simulator's inner loop allocates nothing: after warm-up, stepping an environment (world,
+//! sensor, intrusion bookkeeping) and the ORCA robot policy performs zero heap allocations.
+//! Its own test binary, because it installs a counting global allocator.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use bnbrl::config::{Config, Scenario};
+use bnbrl::eval::runner::EpisodeRunner;
+use bnbrl::policy;
+
+struct Counting;
+
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn stepping_episodes_allocates_nothing_after_warm_up() {
+    let config = Config::default();
+    let mut runner = EpisodeRunner::new(&config, Scenario::Blink, false);
+    let mut orca = policy::build(&config);
+    // Warm-up: buffers grow to the crowd size once.
+    for seed in 0..3 {
+        runner.run(orca.as_mut(), 0, seed);
+    }
+    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    let mut steps = 0;
+    for seed in 3..13 {
+        let result = runner.run(orca.as_mut(), 0, seed);
+        steps += result.steps;
+    }
+    let allocations = ALLOCATIONS.load(Ordering::Relaxed) - before;
+    assert!(steps > 100, "the episodes were too short to mean anything");
+    assert_eq!(allocations, 0, "{allocations} allocations in {steps} steps");
+}
