@@ -8,5 +8,6 @@ pub mod cli;
 pub mod config;
 pub mod eval;
 pub mod policy;
+pub mod predict;
 pub mod sensor;
 pub mod sim;

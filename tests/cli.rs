@@ -244,7 +244,7 @@ fn help_describes_every_subcommand() {
     let out = bnbrl(&["--help"]);
     assert!(out.status.success());
     assert!(stdout(&out).contains("eval") && stdout(&out).contains("render"));
-    for sub in ["eval", "render"] {
+    for sub in ["eval", "render", "predictor"] {
         let out = bnbrl(&[sub, "--help"]);
         assert!(out.status.success(), "{sub} --help failed");
         assert!(stdout(&out).contains("Usage"), "{sub}");
@@ -272,4 +272,75 @@ fn shipped_configs_all_load() {
             bnbrl::config::Config::load(&path).unwrap_or_else(|e| panic!("{e}"));
         }
     }
+}
+
+#[test]
+fn predictor_collect_train_eval_round_trip_through_the_binary() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path().display();
+    let config = dir.path().join("gst.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "[predictor.data]\ntrain_episodes = 3\nval_episodes = 2\npath = \"{d}/w.bin\"\n\
+             [predictor.train]\nepochs = 1\nbatch_size = 16\nout_dir = \"{d}/model\"\n"
+        ),
+    )
+    .unwrap();
+    let c = config.to_str().unwrap();
+    // Training before collecting names the missing file.
+    let out = bnbrl(&["predictor", "train", "--config", c, "--quiet"]);
+    assert!(
+        !out.status.success() && stderr(&out).contains("w.bin"),
+        "{}",
+        stderr(&out)
+    );
+    let out = bnbrl(&["predictor", "collect", "--config", c, "--quiet"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let out = bnbrl(&[
+        "predictor",
+        "train",
+        "--config",
+        c,
+        "--quiet",
+        "--max-updates",
+        "2",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let out = bnbrl(&["predictor", "train", "--config", c, "--quiet", "--resume"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(
+        dir.path().join("model/model.bpk").exists()
+            && dir.path().join("model/train_log.csv").exists()
+    );
+    let csv_path = dir.path().join("pred.csv");
+    let model_dir = dir.path().join("model");
+    let out = bnbrl(&[
+        "predictor",
+        "eval",
+        "--config",
+        c,
+        "--models",
+        model_dir.to_str().unwrap(),
+        "--csv",
+        csv_path.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(stdout(&out).contains("const_vel") && stdout(&out).contains("ADE"));
+    let rows = csv_rows(&csv_path);
+    assert_eq!(rows.len(), 2);
+    assert_eq!(&rows[0][0], "const_vel");
+    let out = bnbrl(&[
+        "predictor",
+        "eval",
+        "--config",
+        c,
+        "--models",
+        "/nonexistent/model",
+    ]);
+    assert!(
+        !out.status.success() && stderr(&out).contains("/nonexistent/model"),
+        "{}",
+        stderr(&out)
+    );
 }

@@ -1,0 +1,59 @@
+//! Batched predictor inference for RL: all 320 humans of 16 environments in one call.
+//!
+//! Run: `cargo bench --bench predictor`.
+
+use std::hint::black_box;
+
+use bnbrl::config::{Config, GstConfig};
+use bnbrl::predict::const_vel::ConstantVelocity;
+use bnbrl::predict::gst::{GstPredictor, cpu_device};
+use bnbrl::predict::{Observed, Prediction, Predictor};
+use criterion::{Criterion, criterion_group, criterion_main};
+
+/// 16 scenes of 20 humans from real episodes at FoV 270°, with their real visibility
+/// (`all_visible = false`, what RL sees) or with every human visible (the worst case).
+fn batch(all_visible: bool) -> Observed {
+    let config = Config::default();
+    let mut obs = Observed::new(16, config.sim.human_count);
+    for s in 0..16 {
+        let set = bnbrl::predict::data::episode_windows(&config, 100 + s as u64, 4);
+        let (one, _, _) = set.batch(&[0]);
+        let (p, v) = (one.positions.len(), one.visible.len());
+        obs.positions[s * p..(s + 1) * p].copy_from_slice(&one.positions);
+        if all_visible {
+            obs.visible[s * v..(s + 1) * v].fill(true);
+        } else {
+            obs.visible[s * v..(s + 1) * v].copy_from_slice(&one.visible);
+        }
+    }
+    obs
+}
+
+fn predictors(c: &mut Criterion) {
+    let mut out = Prediction::default();
+    let device = cpu_device();
+    device.seed(1);
+    for (label, all_visible) in [("fov270", false), ("all_visible", true)] {
+        let obs = batch(all_visible);
+        for edge_heads in [0, 2] {
+            let model = GstConfig {
+                edge_heads,
+                ..GstConfig::default()
+            }
+            .init(&device);
+            let mut gst = GstPredictor::from_model(model, device.clone());
+            c.bench_function(
+                &format!("gst/edge_heads_{edge_heads}/16_envs_320_humans_{label}"),
+                |b| b.iter(|| gst.predict(black_box(&obs), &mut out).unwrap()),
+            );
+        }
+    }
+    let obs = batch(false);
+    let mut cv = ConstantVelocity::new(0.05);
+    c.bench_function("const_vel/16_envs_320_humans", |b| {
+        b.iter(|| cv.predict(black_box(&obs), &mut out).unwrap())
+    });
+}
+
+criterion_group!(benches, predictors);
+criterion_main!(benches);

@@ -1,0 +1,276 @@
+//! Predictor training data: observation windows collected from this simulator with the ORCA
+//! robot driving and the FoV mask applied, together with the humans' true future positions.
+
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::history::History;
+use super::{HORIZON, OBS_LEN, Observed};
+use crate::config::{Config, Scenario};
+use crate::policy::{self, Observation};
+use crate::sensor::{Lidar, Scan};
+use crate::sim::World;
+use crate::sim::seeds::{SeedPurpose, episode_seed};
+
+/// Windows of one split. Per window: an [`Observed`] scene plus, per human and future step,
+/// the true position and whether it belongs to the same person (no respawn in between).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct WindowSet {
+    pub humans: usize,
+    pub windows: usize,
+    /// `[W, N, L, 2]`
+    pub positions: Vec<f32>,
+    /// `[W, N, L]`
+    pub visible: Vec<bool>,
+    /// `[W, N, K, 2]`
+    pub future: Vec<f32>,
+    /// `[W, N, K]`
+    pub future_valid: Vec<bool>,
+}
+
+/// What `bnbrl predictor collect` writes.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct WindowFile {
+    /// Format tag and version, checked on load.
+    pub format: String,
+    pub fov_deg: f64,
+    pub seed: u64,
+    pub train: WindowSet,
+    pub val: WindowSet,
+}
+
+const FORMAT: &str = "bnbrl-gst-windows-v1";
+
+impl WindowSet {
+    fn empty(humans: usize) -> Self {
+        WindowSet {
+            humans,
+            ..WindowSet::default()
+        }
+    }
+
+    fn append(&mut self, other: WindowSet) {
+        self.windows += other.windows;
+        self.positions.extend(other.positions);
+        self.visible.extend(other.visible);
+        self.future.extend(other.future);
+        self.future_valid.extend(other.future_valid);
+    }
+
+    /// The windows `indices` as one observation batch and their futures.
+    pub fn batch(&self, indices: &[usize]) -> (Observed, Vec<f32>, Vec<bool>) {
+        let n = self.humans;
+        let mut obs = Observed::new(indices.len(), n);
+        let mut future = Vec::with_capacity(indices.len() * n * HORIZON * 2);
+        let mut valid = Vec::with_capacity(indices.len() * n * HORIZON);
+        for (b, &w) in indices.iter().enumerate() {
+            let (p, v) = (n * OBS_LEN * 2, n * OBS_LEN);
+            obs.positions[b * p..(b + 1) * p].copy_from_slice(&self.positions[w * p..(w + 1) * p]);
+            obs.visible[b * v..(b + 1) * v].copy_from_slice(&self.visible[w * v..(w + 1) * v]);
+            let (f, fv) = (n * HORIZON * 2, n * HORIZON);
+            future.extend_from_slice(&self.future[w * f..(w + 1) * f]);
+            valid.extend_from_slice(&self.future_valid[w * fv..(w + 1) * fv]);
+        }
+        (obs, future, valid)
+    }
+
+    /// Humans predictable in some window (visible at the last two observed steps).
+    pub fn predictable_humans(&self) -> usize {
+        let (obs, _, _) = self.batch(&(0..self.windows).collect::<Vec<_>>());
+        (0..obs.agents()).filter(|&a| obs.is_predictable(a)).count()
+    }
+}
+
+impl WindowFile {
+    pub fn save(&self, path: &Path) -> Result<()> {
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir)
+                .with_context(|| format!("cannot create {}", dir.display()))?;
+        }
+        let bytes = postcard::to_stdvec(self).context("cannot encode the windows")?;
+        let tmp = path.with_extension("tmp");
+        std::fs::write(&tmp, bytes).with_context(|| format!("cannot write {}", tmp.display()))?;
+        std::fs::rename(&tmp, path)
+            .with_context(|| format!("cannot move {} to {}", tmp.display(), path.display()))
+    }
+
+    pub fn load(path: &Path) -> Result<WindowFile> {
+        let bytes = std::fs::read(path).with_context(|| {
+            format!(
+                "cannot read predictor windows {} (run `bnbrl predictor collect` first)",
+                path.display()
+            )
+        })?;
+        let file: WindowFile = postcard::from_bytes(&bytes).with_context(|| {
+            format!(
+                "{} is not a window file of this version ({FORMAT})",
+                path.display()
+            )
+        })?;
+        anyhow::ensure!(
+            file.format == FORMAT,
+            "{} has format {:?}, expected {FORMAT:?}",
+            path.display(),
+            file.format
+        );
+        Ok(file)
+    }
+}
+
+/// Runs one episode with the ORCA robot and returns its windows (every `stride` steps from the
+/// first full history on; windows with nobody to predict are skipped).
+pub fn episode_windows(config: &Config, seed: u64, stride: usize) -> WindowSet {
+    let n = config.sim.human_count;
+    let mut world = World::new(&config.sim);
+    let lidar = Lidar::new(&config.sensor, Scenario::Standard, &config.blink);
+    let mut robot = policy::build(config);
+    let mut history = History::new(n);
+    let mut scan = Scan::default();
+    world.reset(seed);
+    robot.reset();
+    // True positions and generations at every step, the look-ahead after the end included.
+    let mut truth: Vec<Vec<(f32, f32, u32)>> = Vec::new();
+    let mut taken: Vec<(usize, Observed)> = Vec::new();
+    let record_truth = |w: &World| {
+        w.humans
+            .iter()
+            .map(|h| (h.position.x as f32, h.position.y as f32, h.generation))
+            .collect()
+    };
+    loop {
+        lidar.scan(&world, &mut scan);
+        history.push(&scan);
+        truth.push(record_truth(&world));
+        let t = truth.len() - 1;
+        if t + 1 >= OBS_LEN && (t + 1 - OBS_LEN).is_multiple_of(stride) {
+            let mut obs = Observed::new(1, n);
+            history.write_scene(&mut obs, 0);
+            if (0..n).any(|a| obs.is_predictable(a)) {
+                taken.push((t, obs));
+            }
+        }
+        if world.outcome().is_some() {
+            break;
+        }
+        let action = robot.act(&Observation::new(&world, &scan));
+        world.step(action);
+    }
+    for _ in 0..HORIZON {
+        world.step_crowd_only();
+        truth.push(record_truth(&world));
+    }
+    let mut set = WindowSet::empty(n);
+    for (t, obs) in taken {
+        set.windows += 1;
+        set.positions.extend_from_slice(&obs.positions);
+        set.visible.extend_from_slice(&obs.visible);
+        for (h, &(_, _, generation)) in truth[t].iter().enumerate() {
+            for k in 1..=HORIZON {
+                let (x, y, g) = truth[t + k][h];
+                set.future.extend_from_slice(&[x, y]);
+                set.future_valid.push(g == generation);
+            }
+        }
+    }
+    set
+}
+
+fn collect_split(
+    config: &Config,
+    purpose_offset: u64,
+    episodes: usize,
+    bar: &ProgressBar,
+) -> WindowSet {
+    let d = &config.predictor.data;
+    let sets: Vec<WindowSet> = (0..episodes)
+        .into_par_iter()
+        .map(|i| {
+            let seed = episode_seed(
+                SeedPurpose::PredictorData,
+                d.seed,
+                purpose_offset + i as u64,
+            );
+            let set = episode_windows(config, seed, d.stride);
+            bar.inc(1);
+            set
+        })
+        .collect();
+    let mut all = WindowSet::empty(config.sim.human_count);
+    for s in sets {
+        all.append(s);
+    }
+    all
+}
+
+/// Collects the train and validation windows in parallel. Validation episodes use seeds after
+/// the training ones in the predictor-data stream, so the splits never share an episode.
+pub fn collect(config: &Config, progress: bool) -> WindowFile {
+    let d = &config.predictor.data;
+    let bar = if progress {
+        ProgressBar::new((d.train_episodes + d.val_episodes) as u64)
+    } else {
+        ProgressBar::hidden()
+    };
+    bar.set_style(
+        ProgressStyle::with_template(
+            "collecting windows [{bar:30}] {pos}/{len} episodes  {elapsed}<{eta}",
+        )
+        .expect("valid template")
+        .progress_chars("=> "),
+    );
+    let train = collect_split(config, 0, d.train_episodes, &bar);
+    let val = collect_split(config, d.train_episodes as u64, d.val_episodes, &bar);
+    bar.finish_and_clear();
+    WindowFile {
+        format: FORMAT.into(),
+        fov_deg: config.sensor.fov_deg,
+        seed: d.seed,
+        train,
+        val,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn windows_hold_true_futures_of_the_same_person() {
+        let config = Config::default();
+        let set = episode_windows(&config, 12, 1);
+        assert!(set.windows > 0);
+        let n = config.sim.human_count;
+        assert_eq!(set.positions.len(), set.windows * n * OBS_LEN * 2);
+        assert_eq!(set.future_valid.len(), set.windows * n * HORIZON);
+        let (obs, future, valid) = set.batch(&[0]);
+        // A predictable human's first future step is one step (≤ 1.5 m/s · 0.25 s) away.
+        for a in (0..n).filter(|&a| obs.is_predictable(a)) {
+            if valid[a * HORIZON] {
+                let last = obs.position(a, OBS_LEN - 1);
+                let step = ((future[a * HORIZON * 2] - last[0]).powi(2)
+                    + (future[a * HORIZON * 2 + 1] - last[1]).powi(2))
+                .sqrt();
+                assert!(step <= 1.5 * 0.25 + 1e-4, "a future step of {step} m");
+            }
+        }
+    }
+
+    #[test]
+    fn window_file_round_trips_and_rejects_other_files() {
+        let mut config = Config::default();
+        config.predictor.data.train_episodes = 2;
+        config.predictor.data.val_episodes = 1;
+        let file = collect(&config, false);
+        assert!(file.train.windows > 0 && file.val.windows > 0);
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("w.bin");
+        file.save(&path).unwrap();
+        assert_eq!(WindowFile::load(&path).unwrap(), file);
+        std::fs::write(&path, b"not windows").unwrap();
+        assert!(WindowFile::load(&path).is_err());
+    }
+}

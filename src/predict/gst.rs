@@ -1,0 +1,880 @@
+//! The Gumbel Social Transformer predictor (SPEC §3), in burn.
+//!
+//! Per observed step: the human's displacement and position are embedded (Linear 4→64), one pre-LayerNorm
+//! transformer encoder layer lets it attend to the humans with a valid displacement at that
+//! step (8 heads, feed-forward 128, residuals), and an LSTM(64) carries it over time. A
+//! displacement at t is valid only when the human is visible at t and t−1, and a human whose
+//! displacement is invalid keeps its LSTM state. The head Linear(64→5) gives
+//! (μx, μy, log σx, log σy, atanh ρ) of the next displacement; decoding is recursive for K
+//! steps, feeding μ back as the next displacement among the predicted humans. Only humans
+//! visible at the last two observed steps are predicted.
+//!
+//! Uncertainty: the head's σ and ρ at step k describe the predicted *position* at t + k (the
+//! network accumulates the uncertainty itself), and training minimises the bivariate NLL of
+//! the true positions. A per-step displacement NLL with σ summed over steps assumes
+//! independent step errors, which mis-states the strongly correlated errors of recursive
+//! decoding (a turn persists): it trained worse on ADE here.
+//!
+//! Documented choices beyond the SPEC: the node feature is the displacement *and* the current
+//! world-frame position (with displacements alone the attention cannot tell who is near whom,
+//! and the model could not beat constant velocity); displacements and positions are scaled to
+//! units of 0.25 m and 5 m inside the network; and by default (`residual = true`) the head's mean is a correction added to
+//! the previous displacement, so an untrained model starts at constant velocity and training
+//! learns the deviations from it.
+//!
+//! `edge_heads ≥ 1` adds GST's edge selector: per target and edge head, a logit for every
+//! candidate neighbour, a hard straight-through Gumbel-softmax sample (temperature τ), and
+//! attention restricted to the sampled neighbours. Training anneals τ linearly from
+//! `tau_start` to `tau_end`; inference uses the noiseless mode of the selector (a documented
+//! choice: deterministic predictions for RL).
+//!
+//! Tensor conversion happens in one place: [`GstBatch::from_observed`] builds every input
+//! tensor from the plain-Rust batch, and [`GstOutput::write_prediction`] reads results back.
+
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use burn::module::Module;
+use burn::nn::{LayerNorm, LayerNormConfig, Linear, LinearConfig};
+use burn::prelude::*;
+use burn::tensor::activation::{relu, sigmoid, softmax};
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+
+use super::{HORIZON, OBS_LEN, Observed, Prediction, Predictor};
+use crate::config::{GstConfig, PredictorConfig};
+
+/// Logit used for masked-out attention entries.
+const MASKED: f32 = -1e9;
+/// log σ is clamped to this range before exponentiation (σ in [2.5e-3, 20] m).
+const LOG_SIGMA_RANGE: (f32, f32) = (-6.0, 3.0);
+/// |ρ| stays below this, so the bivariate NLL stays finite.
+const RHO_MAX: f32 = 0.99;
+/// Displacements enter and leave the network in units of 0.25 m (one step at walking speed),
+/// so the layers see values of order one.
+const DISPLACEMENT_UNIT: f64 = 0.25;
+/// Positions enter the network in units of 5 m (the sensor range).
+const POSITION_UNIT: f64 = 5.0;
+/// Added to the head's log σ so that an untrained head starts at σ = 5 cm per step, the
+/// scale of the constant-velocity error, instead of 1 m.
+const LOG_SIGMA_OFFSET: f32 = -3.0;
+
+/// The CPU device every network of this crate runs on by default.
+pub fn cpu_device() -> Device {
+    Device::flex()
+}
+
+/// GST's edge selector: per edge head, query/key projections scoring every neighbour.
+#[derive(Module, Debug)]
+pub struct EdgeSelector {
+    pub(crate) query: Linear,
+    key: Linear,
+    heads: usize,
+    head_dim: usize,
+}
+
+/// Pre-LN transformer encoder layer with masked multi-head attention over humans.
+#[derive(Module, Debug)]
+pub struct SpatialLayer {
+    norm_attn: LayerNorm,
+    query: Linear,
+    key: Linear,
+    value: Linear,
+    out: Linear,
+    norm_ff: LayerNorm,
+    ff_in: Linear,
+    ff_out: Linear,
+    heads: usize,
+    pub(crate) edges: Option<EdgeSelector>,
+}
+
+/// LSTM cell over the spatial features.
+#[derive(Module, Debug)]
+pub struct LstmCell {
+    input: Linear,
+    hidden: Linear,
+    dim: usize,
+}
+
+#[derive(Module, Debug)]
+pub struct GstModel {
+    pub(crate) embed: Linear,
+    pub(crate) spatial: SpatialLayer,
+    pub(crate) lstm: LstmCell,
+    pub(crate) head: Linear,
+    /// When true the head's mean is a correction to the previous displacement (constant
+    /// velocity plus a learned change) rather than the displacement itself.
+    residual: bool,
+}
+
+/// Everything the model reads, as tensors.
+pub struct GstBatch {
+    pub scenes: usize,
+    pub humans: usize,
+    /// Observed displacements `[S, N, L−1, 2]` (zero where invalid).
+    pub displacements: Tensor<4>,
+    /// Observed positions at the end of each displacement `[S, N, L−1, 2]` (zero where invalid).
+    pub positions: Tensor<4>,
+    /// Validity of each observed displacement `[S, N, L−1]` (1 or 0).
+    pub valid: Tensor<3>,
+    /// Humans to predict `[S, N]` (1 or 0).
+    pub predicted: Tensor<2>,
+    /// Current (last observed) positions `[S, N, 2]`.
+    pub last_position: Tensor<3>,
+    /// Last observed displacement `[S, N, 2]` (zero for humans not predicted): the base of the
+    /// first predicted step when the head predicts residuals.
+    pub last_displacement: Tensor<3>,
+    /// Plain copy of `predicted`.
+    pub predicted_mask: Vec<bool>,
+}
+
+impl GstBatch {
+    /// The one place where plain-Rust observations become tensors.
+    pub fn from_observed(obs: &Observed, device: &Device) -> Self {
+        let (s, n) = (obs.scenes, obs.humans);
+        let steps = OBS_LEN - 1;
+        let mut disp = vec![0.0f32; s * n * steps * 2];
+        let mut pos = vec![0.0f32; s * n * steps * 2];
+        let mut valid = vec![0.0f32; s * n * steps];
+        let mut last = vec![0.0f32; s * n * 2];
+        let mut predicted = vec![0.0f32; s * n];
+        let mut predicted_mask = vec![false; s * n];
+        let mut last_disp = vec![0.0f32; s * n * 2];
+        for a in 0..s * n {
+            for t in 1..OBS_LEN {
+                if obs.is_visible(a, t) && obs.is_visible(a, t - 1) {
+                    let (p, q) = (obs.position(a, t), obs.position(a, t - 1));
+                    let i = a * steps + (t - 1);
+                    disp[i * 2] = p[0] - q[0];
+                    disp[i * 2 + 1] = p[1] - q[1];
+                    pos[i * 2] = p[0];
+                    pos[i * 2 + 1] = p[1];
+                    valid[i] = 1.0;
+                }
+            }
+            let p = obs.position(a, OBS_LEN - 1);
+            last[a * 2] = p[0];
+            last[a * 2 + 1] = p[1];
+            if obs.is_predictable(a) {
+                predicted[a] = 1.0;
+                predicted_mask[a] = true;
+                let i = a * steps + steps - 1;
+                last_disp[a * 2] = disp[i * 2];
+                last_disp[a * 2 + 1] = disp[i * 2 + 1];
+            }
+        }
+        GstBatch {
+            scenes: s,
+            humans: n,
+            displacements: Tensor::from_data(TensorData::new(disp, [s, n, steps, 2]), device),
+            positions: Tensor::from_data(TensorData::new(pos, [s, n, steps, 2]), device),
+            valid: Tensor::from_data(TensorData::new(valid, [s, n, steps]), device),
+            predicted: Tensor::from_data(TensorData::new(predicted, [s, n]), device),
+            last_position: Tensor::from_data(TensorData::new(last, [s, n, 2]), device),
+            last_displacement: Tensor::from_data(TensorData::new(last_disp, [s, n, 2]), device),
+            predicted_mask,
+        }
+    }
+}
+
+/// Gumbel noise and temperature for the edge selector during training.
+pub struct GumbelSampling<'a> {
+    pub rng: &'a mut ChaCha8Rng,
+    pub tau: f32,
+}
+
+/// Model outputs for a batch.
+pub struct GstOutput {
+    /// Per-step displacement means `[S, N, K, 2]`.
+    pub mu: Tensor<4>,
+    /// Standard deviations of the predicted positions `[S, N, K, 2]` (m).
+    pub sigma: Tensor<4>,
+    /// Correlations of the predicted positions `[S, N, K]`.
+    pub rho: Tensor<3>,
+    /// World-frame positions `[S, N, K, 2]`: last position plus the cumulative means.
+    pub positions: Tensor<4>,
+}
+
+impl GstConfig {
+    pub fn init(&self, device: &Device) -> GstModel {
+        let d = self.embed_dim;
+        let edges = (self.edge_heads > 0).then(|| EdgeSelector {
+            query: LinearConfig::new(d, self.edge_heads * self.edge_dim).init(device),
+            key: LinearConfig::new(d, self.edge_heads * self.edge_dim).init(device),
+            heads: self.edge_heads,
+            head_dim: self.edge_dim,
+        });
+        GstModel {
+            embed: LinearConfig::new(4, d).init(device),
+            spatial: SpatialLayer {
+                norm_attn: LayerNormConfig::new(d).init(device),
+                query: LinearConfig::new(d, d).init(device),
+                key: LinearConfig::new(d, d).init(device),
+                value: LinearConfig::new(d, d).init(device),
+                out: LinearConfig::new(d, d).init(device),
+                norm_ff: LayerNormConfig::new(d).init(device),
+                ff_in: LinearConfig::new(d, self.ff_dim).init(device),
+                ff_out: LinearConfig::new(self.ff_dim, d).init(device),
+                heads: self.heads,
+                edges,
+            },
+            lstm: LstmCell {
+                input: LinearConfig::new(d, 4 * self.lstm_dim).init(device),
+                hidden: LinearConfig::new(self.lstm_dim, 4 * self.lstm_dim)
+                    .with_bias(false)
+                    .init(device),
+                dim: self.lstm_dim,
+            },
+            head: LinearConfig::new(self.lstm_dim, 5).init(device),
+            residual: self.residual,
+        }
+    }
+}
+
+/// `[S, N]` validity → `[S, N, N]` attention permission: j is a valid key, or j == i.
+fn allowed_keys(valid: &Tensor<2>, humans: usize, device: &Device) -> Tensor<3, Bool> {
+    let eye = Tensor::<2>::eye(humans, device).unsqueeze_dim::<3>(0);
+    let keys = valid.clone().unsqueeze_dim::<3>(1);
+    (keys + eye).greater_elem(0.5)
+}
+
+impl EdgeSelector {
+    /// Selection weights `[S, N, N]`: 1 where some edge head picked neighbour j for target i,
+    /// else 0 (straight-through: hard union forward, soft gradient).
+    fn select(
+        &self,
+        x: &Tensor<3>,
+        allowed: &Tensor<3, Bool>,
+        gumbel: Option<&mut GumbelSampling>,
+    ) -> Tensor<3> {
+        let [s, n, _] = x.dims();
+        let (e, de) = (self.heads, self.head_dim);
+        let q = self
+            .query
+            .forward(x.clone())
+            .reshape([s, n, e, de])
+            .swap_dims(1, 2);
+        let k = self
+            .key
+            .forward(x.clone())
+            .reshape([s, n, e, de])
+            .swap_dims(1, 2);
+        let logits = q.matmul(k.swap_dims(2, 3)) / (de as f64).sqrt();
+        let blocked = allowed
+            .clone()
+            .bool_not()
+            .unsqueeze_dim::<4>(1)
+            .expand([s, e, n, n]);
+        let logits = logits.mask_fill(blocked, MASKED);
+        let weights = match gumbel {
+            Some(g) => {
+                let noise: Vec<f32> = (0..s * e * n * n)
+                    .map(|_| {
+                        let u: f32 = g.rng.random_range(1e-10f32..1.0);
+                        -(-u.ln()).ln()
+                    })
+                    .collect();
+                let noise =
+                    Tensor::<4>::from_data(TensorData::new(noise, [s, e, n, n]), &logits.device());
+                let soft = softmax((logits + noise) / f64::from(g.tau), 3);
+                let hard = hard_one_hot(soft.clone());
+                hard - soft.clone().detach() + soft
+            }
+            None => hard_one_hot(logits),
+        };
+        // Union over edge heads, 1 − Π(1 − w): exactly 0/1 forward, differentiable in every w.
+        let mut miss = weights.clone().narrow(1, 0, 1).neg() + 1.0;
+        for head in 1..e {
+            miss = miss * (weights.clone().narrow(1, head, 1).neg() + 1.0);
+        }
+        (miss.neg() + 1.0).squeeze_dim::<3>(1)
+    }
+}
+
+/// One-hot of the maximum along the last dimension.
+pub fn hard_one_hot(scores: Tensor<4>) -> Tensor<4> {
+    let max = scores.clone().max_dim(3);
+    scores.greater_equal(max).float().detach()
+}
+
+impl SpatialLayer {
+    fn forward(
+        &self,
+        x: Tensor<3>,
+        valid: &Tensor<2>,
+        gumbel: Option<&mut GumbelSampling>,
+    ) -> Tensor<3> {
+        let [s, n, d] = x.dims();
+        let h = self.heads;
+        let dh = d / h;
+        let device = x.device();
+        let allowed = allowed_keys(valid, n, &device);
+        let a = self.norm_attn.forward(x.clone());
+        let split = |t: Tensor<3>| t.reshape([s, n, h, dh]).swap_dims(1, 2);
+        let q = split(self.query.forward(a.clone()));
+        let k = split(self.key.forward(a.clone()));
+        let v = split(self.value.forward(a.clone()));
+        let scores = q.matmul(k.swap_dims(2, 3)) / (dh as f64).sqrt();
+        let blocked = allowed
+            .clone()
+            .bool_not()
+            .unsqueeze_dim::<4>(1)
+            .expand([s, h, n, n]);
+        let mut attn = softmax(scores.mask_fill(blocked, MASKED), 3);
+        if let Some(edges) = &self.edges {
+            let sel = edges.select(&a, &allowed, gumbel).unsqueeze_dim::<4>(1);
+            let weighted = attn * sel;
+            let norm = weighted.clone().sum_dim(3) + 1e-9;
+            attn = weighted / norm;
+        }
+        let mixed = attn.matmul(v).swap_dims(1, 2).reshape([s, n, d]);
+        let x = x + self.out.forward(mixed);
+        let f = self
+            .ff_out
+            .forward(relu(self.ff_in.forward(self.norm_ff.forward(x.clone()))));
+        x + f
+    }
+}
+
+impl LstmCell {
+    fn forward(&self, x: Tensor<3>, h: Tensor<3>, c: Tensor<3>) -> (Tensor<3>, Tensor<3>) {
+        let d = self.dim;
+        let gates = self.input.forward(x) + self.hidden.forward(h);
+        let i = sigmoid(gates.clone().narrow(2, 0, d));
+        let f = sigmoid(gates.clone().narrow(2, d, d));
+        let g = gates.clone().narrow(2, 2 * d, d).tanh();
+        let o = sigmoid(gates.narrow(2, 3 * d, d));
+        let c = f * c + i * g;
+        let h = o * c.clone().tanh();
+        (h, c)
+    }
+}
+
+impl GstModel {
+    /// One recurrent step: embed the displacements, mix among valid humans, update the LSTM
+    /// of valid humans only.
+    fn step(
+        &self,
+        displacement: Tensor<3>,
+        position: Tensor<3>,
+        valid: &Tensor<2>,
+        state: (Tensor<3>, Tensor<3>),
+        gumbel: Option<&mut GumbelSampling>,
+    ) -> (Tensor<3>, Tensor<3>) {
+        let features = Tensor::cat(
+            vec![displacement / DISPLACEMENT_UNIT, position / POSITION_UNIT],
+            2,
+        );
+        let x = self.embed.forward(features);
+        let y = self.spatial.forward(x, valid, gumbel);
+        let (h, c) = state;
+        let (h_new, c_new) = self.lstm.forward(y, h.clone(), c.clone());
+        let keep = valid.clone().unsqueeze_dim::<3>(2);
+        let carry = keep.clone().neg() + 1.0;
+        (
+            h_new * keep.clone() + h * carry.clone(),
+            c_new * keep + c * carry,
+        )
+    }
+
+    pub fn forward(&self, batch: &GstBatch, mut gumbel: Option<GumbelSampling>) -> GstOutput {
+        let (s, n) = (batch.scenes, batch.humans);
+        let device = batch.displacements.device();
+        let d = self.lstm.dim;
+        let mut state = (
+            Tensor::<3>::zeros([s, n, d], &device),
+            Tensor::<3>::zeros([s, n, d], &device),
+        );
+        for t in 0..OBS_LEN - 1 {
+            let disp = batch
+                .displacements
+                .clone()
+                .narrow(2, t, 1)
+                .reshape([s, n, 2]);
+            let pos = batch.positions.clone().narrow(2, t, 1).reshape([s, n, 2]);
+            let valid = batch.valid.clone().narrow(2, t, 1).reshape([s, n]);
+            state = self.step(disp, pos, &valid, state, gumbel.as_mut());
+        }
+        let mut mus = Vec::with_capacity(HORIZON);
+        let mut sigmas = Vec::with_capacity(HORIZON);
+        let mut rhos = Vec::with_capacity(HORIZON);
+        let mut previous = batch.last_displacement.clone();
+        let mut position = batch.last_position.clone();
+        for k in 0..HORIZON {
+            let out = self.head.forward(state.0.clone());
+            let mut mu = out.clone().narrow(2, 0, 2) * DISPLACEMENT_UNIT;
+            if self.residual {
+                mu = mu + previous;
+            }
+            previous = mu.clone();
+            position = position + mu.clone();
+            let log_sigma = out.clone().narrow(2, 2, 2) + LOG_SIGMA_OFFSET;
+            let sigma = log_sigma.clamp(LOG_SIGMA_RANGE.0, LOG_SIGMA_RANGE.1).exp();
+            let rho = out.narrow(2, 4, 1).tanh() * RHO_MAX;
+            if k + 1 < HORIZON {
+                state = self.step(
+                    mu.clone(),
+                    position.clone(),
+                    &batch.predicted,
+                    state,
+                    gumbel.as_mut(),
+                );
+            }
+            mus.push(mu.unsqueeze_dim::<4>(2));
+            sigmas.push(sigma.unsqueeze_dim::<4>(2));
+            rhos.push(rho);
+        }
+        let mu = Tensor::cat(mus, 2);
+        let sigma = Tensor::cat(sigmas, 2);
+        let rho = Tensor::cat(rhos, 2);
+        let positions = mu.clone().cumsum(2) + batch.last_position.clone().unsqueeze_dim::<4>(2);
+        GstOutput {
+            mu,
+            sigma,
+            rho,
+            positions,
+        }
+    }
+}
+
+/// Mean bivariate Gaussian NLL of the true future positions `target` `[S, N, K, 2]` under the
+/// predicted positions, σ and ρ of each step, over the entries where `mask` `[S, N, K]` is 1.
+///
+/// `beta` > 0 weights each term by stop-gradient (σx·σy)^β (β-NLL, Seitzer et al. 2022): plain
+/// NLL (β = 0) lets a large predicted σ silence the mean's gradient on hard cases, which here
+/// left the means worse than constant velocity; β = 1 gives the means an MSE-like gradient.
+pub fn gaussian_nll(out: &GstOutput, target: Tensor<4>, mask: Tensor<3>, beta: f32) -> Tensor<1> {
+    let z = (target - out.positions.clone()) / out.sigma.clone();
+    let zx = z.clone().narrow(3, 0, 1).squeeze_dim::<3>(3);
+    let zy = z.narrow(3, 1, 1).squeeze_dim::<3>(3);
+    let log_sx = out.sigma.clone().narrow(3, 0, 1).squeeze_dim::<3>(3).log();
+    let log_sy = out.sigma.clone().narrow(3, 1, 1).squeeze_dim::<3>(3).log();
+    let rho = out.rho.clone();
+    let one_minus = rho.clone().square().neg() + 1.0;
+    let quad = (zx.clone().square() + zy.clone().square() - rho * zx * zy * 2.0)
+        / (one_minus.clone() * 2.0);
+    let nll = log_sx.clone()
+        + log_sy.clone()
+        + one_minus.log() * 0.5
+        + quad
+        + (2.0 * std::f64::consts::PI).ln();
+    let weight = if beta > 0.0 {
+        ((log_sx + log_sy) * f64::from(beta)).exp().detach() * mask.clone()
+    } else {
+        mask
+    };
+    let total = (nll * weight.clone()).sum();
+    total / (weight.sum() + 1e-9)
+}
+
+impl GstOutput {
+    /// The one place where outputs become plain Rust: world-frame means, σ and ρ of each
+    /// predicted position.
+    pub fn write_prediction(&self, batch: &GstBatch, out: &mut Prediction) -> Result<()> {
+        let agents = batch.scenes * batch.humans;
+        out.resize(agents);
+        let read = |t: Tensor<4>| -> Result<Vec<f32>> {
+            Ok(t.into_data()
+                .as_slice::<f32>()
+                .map_err(|e| anyhow::anyhow!("{e:?}"))?
+                .to_vec())
+        };
+        let positions = read(self.positions.clone())?;
+        let sigma = read(self.sigma.clone())?;
+        let rho = self.rho.clone().into_data();
+        let rho = rho
+            .as_slice::<f32>()
+            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        for a in 0..agents {
+            if !batch.predicted_mask[a] {
+                continue;
+            }
+            out.predicted[a] = true;
+            for k in 0..HORIZON {
+                let i = (a * HORIZON + k) * 2;
+                out.means[i] = positions[i];
+                out.means[i + 1] = positions[i + 1];
+                out.sigmas[i] = sigma[i];
+                out.sigmas[i + 1] = sigma[i + 1];
+                out.rhos[a * HORIZON + k] = rho[a * HORIZON + k];
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Loads weights saved by `bnbrl predictor train`, with errors that name the path and the
+/// architecture expected.
+pub fn load_model(config: &GstConfig, path: &Path, device: &Device) -> Result<GstModel> {
+    anyhow::ensure!(
+        path.exists(),
+        "GST weights not found at {} (expected a burnpack file written by `bnbrl predictor train`; \
+         set predictor.weights, or use predictor.kind = \"const_vel\")",
+        path.display()
+    );
+    config.init(device).try_load_file(path).map_err(|e| {
+        anyhow::anyhow!(
+            "GST weights at {} do not fit the configured model (embed {}, heads {}, ff {}, lstm {}, \
+             edge heads {}): {e}",
+            path.display(),
+            config.embed_dim,
+            config.heads,
+            config.ff_dim,
+            config.lstm_dim,
+            config.edge_heads
+        )
+    })
+}
+
+/// Writes weights atomically: a temporary file beside the target, then a rename.
+pub fn save_model(model: &GstModel, path: &Path) -> Result<()> {
+    let tmp = path.with_extension("bpk.tmp");
+    model
+        .clone()
+        .save_file(&tmp)
+        .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", tmp.display()))?;
+    std::fs::rename(&tmp, path)
+        .with_context(|| format!("cannot move {} to {}", tmp.display(), path.display()))
+}
+
+/// Inference wrapper: the model in validation mode on the plain CPU device.
+///
+/// Humans invisible at every observed step neither are predicted nor influence anyone, so
+/// each call first compacts every scene to its humans seen at least once (typically well under
+/// half of them at FoV ≤ 270°), runs the network on that smaller batch, and scatters the
+/// results back.
+pub struct GstPredictor {
+    model: GstModel,
+    device: Device,
+    compact: Observed,
+    compact_out: Prediction,
+    kept: Vec<Vec<usize>>,
+}
+
+impl GstPredictor {
+    pub fn load(config: &PredictorConfig) -> Result<Self> {
+        let device = cpu_device();
+        let model = load_model(&config.gst, &config.weights, &device)?.valid();
+        Ok(GstPredictor::from_model(model, device))
+    }
+
+    pub fn from_model(model: GstModel, device: Device) -> Self {
+        GstPredictor {
+            model: model.valid(),
+            device,
+            compact: Observed::default(),
+            compact_out: Prediction::default(),
+            kept: Vec::new(),
+        }
+    }
+
+    /// Fills `self.compact` with the humans of each scene that are visible at some step.
+    fn compact_scenes(&mut self, observed: &Observed) {
+        let n = observed.humans;
+        self.kept.resize_with(observed.scenes, Vec::new);
+        for (s, kept) in self.kept.iter_mut().enumerate() {
+            kept.clear();
+            kept.extend((0..n).filter(|h| (0..OBS_LEN).any(|t| observed.is_visible(s * n + h, t))));
+        }
+        let width = self.kept.iter().map(Vec::len).max().unwrap_or(0).max(1);
+        self.compact.scenes = observed.scenes;
+        self.compact.humans = width;
+        self.compact.positions.clear();
+        self.compact
+            .positions
+            .resize(observed.scenes * width * OBS_LEN * 2, 0.0);
+        self.compact.visible.clear();
+        self.compact
+            .visible
+            .resize(observed.scenes * width * OBS_LEN, false);
+        for (s, kept) in self.kept.iter().enumerate() {
+            for (j, &h) in kept.iter().enumerate() {
+                let (src, dst) = (s * n + h, s * width + j);
+                let (p, v) = (OBS_LEN * 2, OBS_LEN);
+                self.compact.positions[dst * p..(dst + 1) * p]
+                    .copy_from_slice(&observed.positions[src * p..(src + 1) * p]);
+                self.compact.visible[dst * v..(dst + 1) * v]
+                    .copy_from_slice(&observed.visible[src * v..(src + 1) * v]);
+            }
+        }
+    }
+}
+
+impl Predictor for GstPredictor {
+    fn name(&self) -> &'static str {
+        "gst"
+    }
+
+    fn predict(&mut self, observed: &Observed, out: &mut Prediction) -> Result<()> {
+        self.compact_scenes(observed);
+        let batch = GstBatch::from_observed(&self.compact, &self.device);
+        let output = self.model.forward(&batch, None);
+        output.write_prediction(&batch, &mut self.compact_out)?;
+        out.resize(observed.agents());
+        let (n, width) = (observed.humans, self.compact.humans);
+        for (s, kept) in self.kept.iter().enumerate() {
+            for (j, &h) in kept.iter().enumerate() {
+                let (src, dst) = (s * width + j, s * n + h);
+                let c = &self.compact_out;
+                out.predicted[dst] = c.predicted[src];
+                let (m, k) = (HORIZON * 2, HORIZON);
+                out.means[dst * m..(dst + 1) * m].copy_from_slice(&c.means[src * m..(src + 1) * m]);
+                out.sigmas[dst * m..(dst + 1) * m]
+                    .copy_from_slice(&c.sigmas[src * m..(src + 1) * m]);
+                out.rhos[dst * k..(dst + 1) * k].copy_from_slice(&c.rhos[src * k..(src + 1) * k]);
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Linear annealing of the Gumbel temperature from `start` to `end` over `total` updates.
+pub fn temperature(start: f32, end: f32, update: usize, total: usize) -> f32 {
+    if total <= 1 {
+        return end;
+    }
+    let frac = (update.min(total - 1)) as f32 / (total - 1) as f32;
+    start + (end - start) * frac
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::predict::const_vel::ConstantVelocity;
+    use crate::predict::data::WindowSet;
+
+    fn model(edge_heads: usize, seed: u64) -> (GstModel, Device) {
+        let device = cpu_device();
+        device.seed(seed);
+        let config = GstConfig {
+            edge_heads,
+            ..GstConfig::default()
+        };
+        (config.init(&device), device)
+    }
+
+    /// Three humans walking in a scene; `hidden` (if < 3) is invisible at every step and placed
+    /// at `hidden_x`.
+    fn scene(hidden: usize, hidden_x: f32) -> Observed {
+        let mut obs = Observed::new(1, 3);
+        for a in 0..3 {
+            for t in 0..OBS_LEN {
+                let i = (a * OBS_LEN + t) * 2;
+                obs.positions[i] = a as f32 + 0.2 * t as f32;
+                obs.positions[i + 1] = 0.5 * a as f32 - 0.1 * t as f32;
+                obs.visible[a * OBS_LEN + t] = a != hidden;
+            }
+        }
+        if hidden < 3 {
+            for t in 0..OBS_LEN {
+                obs.positions[(hidden * OBS_LEN + t) * 2] = hidden_x;
+            }
+        }
+        obs
+    }
+
+    fn predict(model: &GstModel, device: &Device, obs: &Observed) -> Prediction {
+        let mut p = GstPredictor::from_model(model.clone(), device.clone());
+        let mut out = Prediction::default();
+        p.predict(obs, &mut out).unwrap();
+        out
+    }
+
+    #[test]
+    fn invisible_human_never_influences_another_prediction() {
+        for edge_heads in [0, 2] {
+            let (m, device) = model(edge_heads, 1);
+            let a = predict(&m, &device, &scene(2, 0.3));
+            let b = predict(&m, &device, &scene(2, -40.0));
+            assert_eq!(a.predicted, vec![true, true, false]);
+            assert_eq!(
+                a.means, b.means,
+                "edge heads {edge_heads}: the hidden human moved the others' predictions"
+            );
+            // A visible neighbour does influence (the test can fail).
+            let mut c = scene(2, 0.3);
+            c.positions[0] += 0.5;
+            let c = predict(&m, &device, &c);
+            assert_ne!(a.mean(1, 0), c.mean(1, 0));
+        }
+    }
+
+    #[test]
+    fn human_seen_at_only_one_of_the_last_two_steps_is_not_predicted() {
+        let (m, device) = model(0, 2);
+        let mut obs = scene(9, 0.0);
+        obs.visible[OBS_LEN - 2] = false; // human 0 missed at t−1
+        obs.visible[OBS_LEN + OBS_LEN - 1] = false; // human 1 missed at t
+        let out = predict(&m, &device, &obs);
+        assert_eq!(out.predicted, vec![false, false, true]);
+        assert!(out.means[..2 * HORIZON * 2].iter().all(|v| *v == 0.0));
+    }
+
+    #[test]
+    fn recursion_covers_the_horizon_with_positive_sigma_and_bounded_rho() {
+        let (m, device) = model(0, 3);
+        let obs = scene(9, 0.0);
+        let batch = GstBatch::from_observed(&obs, &device);
+        let out = m.forward(&batch, None);
+        assert_eq!(out.positions.dims(), [1, 3, HORIZON, 2]);
+        let sigma = out.sigma.clone().into_data().try_to_vec::<f32>().unwrap();
+        let rho = out.rho.clone().into_data().try_to_vec::<f32>().unwrap();
+        assert!(sigma.iter().all(|s| *s > 0.0 && s.is_finite()));
+        assert!(rho.iter().all(|r| r.abs() < 1.0));
+        let p = predict(&m, &device, &obs);
+        assert!(p.sigmas.iter().all(|s| *s > 0.0));
+    }
+
+    #[test]
+    fn scenes_in_one_batch_do_not_see_each_other() {
+        let (m, device) = model(0, 4);
+        let one = scene(9, 0.0);
+        let mut two = Observed::new(2, 3);
+        let other = scene(1, 3.0);
+        let half = one.positions.len();
+        two.positions[..half].copy_from_slice(&one.positions);
+        two.positions[half..].copy_from_slice(&other.positions);
+        let hv = one.visible.len();
+        two.visible[..hv].copy_from_slice(&one.visible);
+        two.visible[hv..].copy_from_slice(&other.visible);
+        let alone = predict(&m, &device, &one);
+        let batched = predict(&m, &device, &two);
+        for (a, b) in alone.means.iter().zip(&batched.means) {
+            assert!(
+                (a - b).abs() < 1e-5,
+                "block-diagonal batching changed a prediction"
+            );
+        }
+    }
+
+    #[test]
+    fn gumbel_samples_are_one_hot_and_temperature_hits_its_end_points() {
+        let device = cpu_device();
+        let scores = Tensor::<4>::from_data(
+            TensorData::new(vec![0.1f32, 2.0, -1.0, 0.5, 0.4, 0.3], [1, 1, 2, 3]),
+            &device,
+        );
+        let hard = hard_one_hot(scores)
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        assert_eq!(hard, vec![0.0, 1.0, 0.0, 1.0, 0.0, 0.0]);
+        assert_eq!(temperature(0.5, 0.03, 0, 100), 0.5);
+        assert!((temperature(0.5, 0.03, 99, 100) - 0.03).abs() < 1e-7);
+        assert!((temperature(0.5, 0.03, 1000, 100) - 0.03).abs() < 1e-7);
+    }
+
+    #[test]
+    fn edge_selector_trains_through_the_straight_through_estimator() {
+        let device = cpu_device().autodiff();
+        device.seed(5);
+        let config = GstConfig {
+            edge_heads: 2,
+            ..GstConfig::default()
+        };
+        let m = config.init(&device);
+        let batch = GstBatch::from_observed(&scene(9, 0.0), &device);
+        let mut rng = crate::sim::seeds::rng_from(1, 0);
+        let out = m.forward(
+            &batch,
+            Some(GumbelSampling {
+                rng: &mut rng,
+                tau: 0.5,
+            }),
+        );
+        let loss = out.positions.clone().sum();
+        let grads = loss.backward();
+        let edges = m.spatial.edges.as_ref().unwrap();
+        let g = edges
+            .query
+            .weight
+            .val()
+            .grad(&grads)
+            .expect("the edge selector gets a gradient");
+        let g = g.into_data().try_to_vec::<f32>().unwrap();
+        assert!(g.iter().any(|v| *v != 0.0) && g.iter().all(|v| v.is_finite()));
+    }
+
+    #[test]
+    fn save_then_load_gives_identical_outputs() {
+        let (m, device) = model(2, 6);
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("m.bpk");
+        save_model(&m, &path).unwrap();
+        let config = GstConfig {
+            edge_heads: 2,
+            ..GstConfig::default()
+        };
+        let loaded = load_model(&config, &path, &device).unwrap();
+        let obs = scene(9, 0.0);
+        assert_eq!(predict(&m, &device, &obs), predict(&loaded, &device, &obs));
+        let wrong = GstConfig {
+            embed_dim: 32,
+            heads: 4,
+            ..GstConfig::default()
+        };
+        let err = load_model(&wrong, &path, &device).unwrap_err().to_string();
+        assert!(err.contains("do not fit") && err.contains("m.bpk"), "{err}");
+        let err = load_model(&config, &dir.path().join("missing.bpk"), &device)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("not found") && err.contains("missing.bpk"),
+            "{err}"
+        );
+    }
+
+    /// Held-out windows that no training run used (the test seed stream).
+    fn held_out_windows(episodes: u64) -> WindowSet {
+        let config = crate::config::Config::default();
+        let mut set = WindowSet::default();
+        for i in 0..episodes {
+            let seed = crate::sim::seeds::episode_seed(crate::sim::seeds::SeedPurpose::Test, 77, i);
+            let w = crate::predict::data::episode_windows(&config, seed, 3);
+            set.humans = w.humans;
+            set.windows += w.windows;
+            set.positions.extend(w.positions);
+            set.visible.extend(w.visible);
+            set.future.extend(w.future);
+            set.future_valid.extend(w.future_valid);
+        }
+        set
+    }
+
+    /// The shipped model is a better probabilistic predictor than constant velocity (lower
+    /// NLL), meets the absolute accuracy targets, and its means stay within 10 % of constant
+    /// velocity's ADE. It does not beat constant velocity's ADE yet (issue 3 stays open for that).
+    #[test]
+    fn shipped_weights_beat_constant_velocity_in_nll_on_held_out_windows() {
+        let config = crate::config::Config::default();
+        let mut pc = config.predictor.clone();
+        pc.weights = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(&pc.weights);
+        let mut gst = GstPredictor::load(&pc).expect("shipped weights load");
+        let set = held_out_windows(30);
+        let g = crate::predict::train::evaluate(&mut gst, &set, 128).unwrap();
+        let cv = crate::predict::train::evaluate(
+            &mut ConstantVelocity::new(pc.const_vel_sigma),
+            &set,
+            128,
+        )
+        .unwrap();
+        assert!(
+            g.ade_m < cv.ade_m,
+            "GST ADE {} vs constant velocity {}",
+            g.ade_m,
+            cv.ade_m
+        );
+        assert!(
+            g.nll < cv.nll,
+            "GST NLL {} vs constant velocity {}",
+            g.nll,
+            cv.nll
+        );
+        assert!(
+            g.ade_m <= 0.15 && g.fde_m <= 0.30,
+            "ADE {} FDE {}",
+            g.ade_m,
+            g.fde_m
+        );
+    }
+}
