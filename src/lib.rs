@@ -1,8 +1,8 @@
 //! bnbrl: belief-aided navigation among humans in LiDAR blind spots.
 //!
 //! Modules follow the mission's data flow, each depending only on the ones before it:
-//! `config → sim → sensor → policy → eval → cli`. (The predictor, belief tracker, networks and
-//! PPO slot in between `sensor` and `eval` as their issues land.)
+//! `config → sim → sensor → predict → policy → eval → cli`. (The belief tracker, networks and
+//! PPO slot in between `predict` and `eval` as their issues land.)
 
 pub mod cli;
 pub mod config;

@@ -315,18 +315,28 @@ impl SpatialLayer {
         let k = split(self.key.forward(a.clone()));
         let v = split(self.value.forward(a.clone()));
         let scores = q.matmul(k.swap_dims(2, 3)) / (dh as f64).sqrt();
-        let blocked = allowed
-            .clone()
-            .bool_not()
-            .unsqueeze_dim::<4>(1)
-            .expand([s, h, n, n]);
-        let mut attn = softmax(scores.mask_fill(blocked, MASKED), 3);
-        if let Some(edges) = &self.edges {
-            let sel = edges.select(&a, &allowed, gumbel).unsqueeze_dim::<4>(1);
-            let weighted = attn * sel;
-            let norm = weighted.clone().sum_dim(3) + 1e-9;
-            attn = weighted / norm;
-        }
+        let attn = match &self.edges {
+            None => {
+                let blocked = allowed
+                    .clone()
+                    .bool_not()
+                    .unsqueeze_dim::<4>(1)
+                    .expand([s, h, n, n]);
+                softmax(scores.mask_fill(blocked, MASKED), 3)
+            }
+            Some(edges) => {
+                // Attention over the sampled neighbours only; multiplying by the selection
+                // (exactly 0/1 forward) carries the straight-through gradient to the edge
+                // logits without a renormalising division, which was unstable to train.
+                let sel = edges.select(&a, &allowed, gumbel);
+                let blocked = sel
+                    .clone()
+                    .lower_elem(0.5)
+                    .unsqueeze_dim::<4>(1)
+                    .expand([s, h, n, n]);
+                softmax(scores.mask_fill(blocked, MASKED), 3) * sel.unsqueeze_dim::<4>(1)
+            }
+        };
         let mixed = attn.matmul(v).swap_dims(1, 2).reshape([s, n, d]);
         let x = x + self.out.forward(mixed);
         let f = self
