@@ -115,6 +115,8 @@ pub struct GstBatch {
     pub displacements: Tensor<4>,
     /// Observed positions at the end of each displacement `[S, N, L−1, 2]` (zero where invalid).
     pub positions: Tensor<4>,
+    /// Network input per observed step `[S, N, L−1, 4]`: displacement / 0.25 m, position / 5 m.
+    pub features: Tensor<4>,
     /// Validity of each observed displacement `[S, N, L−1]` (1 or 0).
     pub valid: Tensor<3>,
     /// Humans to predict `[S, N]` (1 or 0).
@@ -135,6 +137,7 @@ impl GstBatch {
         let steps = OBS_LEN - 1;
         let mut disp = vec![0.0f32; s * n * steps * 2];
         let mut pos = vec![0.0f32; s * n * steps * 2];
+        let mut features = vec![0.0f32; s * n * steps * 4];
         let mut valid = vec![0.0f32; s * n * steps];
         let mut last = vec![0.0f32; s * n * 2];
         let mut predicted = vec![0.0f32; s * n];
@@ -149,6 +152,10 @@ impl GstBatch {
                     disp[i * 2 + 1] = p[1] - q[1];
                     pos[i * 2] = p[0];
                     pos[i * 2 + 1] = p[1];
+                    features[i * 4] = disp[i * 2] / DISPLACEMENT_UNIT as f32;
+                    features[i * 4 + 1] = disp[i * 2 + 1] / DISPLACEMENT_UNIT as f32;
+                    features[i * 4 + 2] = p[0] / POSITION_UNIT as f32;
+                    features[i * 4 + 3] = p[1] / POSITION_UNIT as f32;
                     valid[i] = 1.0;
                 }
             }
@@ -168,6 +175,7 @@ impl GstBatch {
             humans: n,
             displacements: Tensor::from_data(TensorData::new(disp, [s, n, steps, 2]), device),
             positions: Tensor::from_data(TensorData::new(pos, [s, n, steps, 2]), device),
+            features: Tensor::from_data(TensorData::new(features, [s, n, steps, 4]), device),
             valid: Tensor::from_data(TensorData::new(valid, [s, n, steps]), device),
             predicted: Tensor::from_data(TensorData::new(predicted, [s, n]), device),
             last_position: Tensor::from_data(TensorData::new(last, [s, n, 2]), device),
@@ -238,6 +246,35 @@ fn allowed_keys(valid: &Tensor<2>, humans: usize, device: &Device) -> Tensor<3, 
     (keys + eye).greater_elem(0.5)
 }
 
+/// Everything one recurrent step derives from its validity mask, built once per distinct mask
+/// (four observed steps, one for all decoding steps) rather than once per layer call.
+struct StepMask {
+    /// `[S, N, N]`: j may be attended to by i.
+    allowed: Tensor<3, Bool>,
+    /// `[S, 1, N, N]`: 0 where allowed, a large negative logit elsewhere.
+    bias: Tensor<4>,
+    /// `[S, N, D]`: humans whose LSTM state is carried over unchanged.
+    frozen: Tensor<3, Bool>,
+}
+
+impl StepMask {
+    fn new(valid: &Tensor<2>, state_dim: usize) -> Self {
+        let [s, n] = valid.dims();
+        let allowed = allowed_keys(valid, n, &valid.device());
+        let bias = (allowed.clone().bool_not().float() * f64::from(MASKED)).unsqueeze_dim::<4>(1);
+        let frozen = valid
+            .clone()
+            .lower_elem(0.5)
+            .unsqueeze_dim::<3>(2)
+            .expand([s, n, state_dim]);
+        StepMask {
+            allowed,
+            bias,
+            frozen,
+        }
+    }
+}
+
 impl EdgeSelector {
     /// Selection weights `[S, N, N]`: 1 where some edge head picked neighbour j for target i,
     /// else 0 (straight-through: hard union forward, soft gradient).
@@ -301,14 +338,12 @@ impl SpatialLayer {
     fn forward(
         &self,
         x: Tensor<3>,
-        valid: &Tensor<2>,
+        mask: &StepMask,
         gumbel: Option<&mut GumbelSampling>,
     ) -> Tensor<3> {
         let [s, n, d] = x.dims();
         let h = self.heads;
         let dh = d / h;
-        let device = x.device();
-        let allowed = allowed_keys(valid, n, &device);
         let a = self.norm_attn.forward(x.clone());
         let split = |t: Tensor<3>| t.reshape([s, n, h, dh]).swap_dims(1, 2);
         let q = split(self.query.forward(a.clone()));
@@ -316,19 +351,12 @@ impl SpatialLayer {
         let v = split(self.value.forward(a.clone()));
         let scores = q.matmul(k.swap_dims(2, 3)) / (dh as f64).sqrt();
         let attn = match &self.edges {
-            None => {
-                let blocked = allowed
-                    .clone()
-                    .bool_not()
-                    .unsqueeze_dim::<4>(1)
-                    .expand([s, h, n, n]);
-                softmax(scores.mask_fill(blocked, MASKED), 3)
-            }
+            None => softmax(scores + mask.bias.clone(), 3),
             Some(edges) => {
                 // Attention over the sampled neighbours only; multiplying by the selection
                 // (exactly 0/1 forward) carries the straight-through gradient to the edge
                 // logits without a renormalising division, which was unstable to train.
-                let sel = edges.select(&a, &allowed, gumbel);
+                let sel = edges.select(&a, &mask.allowed, gumbel);
                 let blocked = sel
                     .clone()
                     .lower_elem(0.5)
@@ -365,25 +393,18 @@ impl GstModel {
     /// of valid humans only.
     fn step(
         &self,
-        displacement: Tensor<3>,
-        position: Tensor<3>,
-        valid: &Tensor<2>,
+        features: Tensor<3>,
+        mask: &StepMask,
         state: (Tensor<3>, Tensor<3>),
         gumbel: Option<&mut GumbelSampling>,
     ) -> (Tensor<3>, Tensor<3>) {
-        let features = Tensor::cat(
-            vec![displacement / DISPLACEMENT_UNIT, position / POSITION_UNIT],
-            2,
-        );
         let x = self.embed.forward(features);
-        let y = self.spatial.forward(x, valid, gumbel);
+        let y = self.spatial.forward(x, mask, gumbel);
         let (h, c) = state;
         let (h_new, c_new) = self.lstm.forward(y, h.clone(), c.clone());
-        let keep = valid.clone().unsqueeze_dim::<3>(2);
-        let carry = keep.clone().neg() + 1.0;
         (
-            h_new * keep.clone() + h * carry.clone(),
-            c_new * keep + c * carry,
+            h_new.mask_where(mask.frozen.clone(), h),
+            c_new.mask_where(mask.frozen.clone(), c),
         )
     }
 
@@ -396,15 +417,11 @@ impl GstModel {
             Tensor::<3>::zeros([s, n, d], &device),
         );
         for t in 0..OBS_LEN - 1 {
-            let disp = batch
-                .displacements
-                .clone()
-                .narrow(2, t, 1)
-                .reshape([s, n, 2]);
-            let pos = batch.positions.clone().narrow(2, t, 1).reshape([s, n, 2]);
+            let features = batch.features.clone().narrow(2, t, 1).reshape([s, n, 4]);
             let valid = batch.valid.clone().narrow(2, t, 1).reshape([s, n]);
-            state = self.step(disp, pos, &valid, state, gumbel.as_mut());
+            state = self.step(features, &StepMask::new(&valid, d), state, gumbel.as_mut());
         }
+        let decode_mask = StepMask::new(&batch.predicted, d);
         let mut mus = Vec::with_capacity(HORIZON);
         let mut sigmas = Vec::with_capacity(HORIZON);
         let mut rhos = Vec::with_capacity(HORIZON);
@@ -422,13 +439,14 @@ impl GstModel {
             let sigma = log_sigma.clamp(LOG_SIGMA_RANGE.0, LOG_SIGMA_RANGE.1).exp();
             let rho = out.narrow(2, 4, 1).tanh() * RHO_MAX;
             if k + 1 < HORIZON {
-                state = self.step(
-                    mu.clone(),
-                    position.clone(),
-                    &batch.predicted,
-                    state,
-                    gumbel.as_mut(),
+                let features = Tensor::cat(
+                    vec![
+                        mu.clone() / DISPLACEMENT_UNIT,
+                        position.clone() / POSITION_UNIT,
+                    ],
+                    2,
                 );
+                state = self.step(features, &decode_mask, state, gumbel.as_mut());
             }
             mus.push(mu.unsqueeze_dim::<4>(2));
             sigmas.push(sigma.unsqueeze_dim::<4>(2));
