@@ -344,3 +344,54 @@ fn predictor_collect_train_eval_round_trip_through_the_binary() {
         stderr(&out)
     );
 }
+
+#[test]
+fn ctrl_c_stops_predictor_training_with_a_checkpoint_that_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path().display();
+    let config = dir.path().join("gst.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "[predictor.data]\ntrain_episodes = 30\nval_episodes = 2\npath = \"{d}/w.bin\"\n\
+             [predictor.train]\nepochs = 50\nbatch_size = 16\nout_dir = \"{d}/model\"\n"
+        ),
+    )
+    .unwrap();
+    let c = config.to_str().unwrap();
+    assert!(
+        bnbrl(&["predictor", "collect", "--config", c, "--quiet"])
+            .status
+            .success()
+    );
+    let child = Command::new(env!("CARGO_BIN_EXE_bnbrl"))
+        .args(["predictor", "train", "--config", c, "--quiet"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Let it get going (the handler is installed before the first batch), then interrupt.
+    std::thread::sleep(std::time::Duration::from_secs(3));
+    let status = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(stdout(&out).contains("interrupted"), "{}", stdout(&out));
+    let state = std::fs::read_to_string(dir.path().join("model/checkpoint/state.toml")).unwrap();
+    assert!(state.contains("updates"), "{state}");
+    // The checkpoint resumes (stopped again after two more updates).
+    let out = bnbrl(&[
+        "predictor",
+        "train",
+        "--config",
+        c,
+        "--quiet",
+        "--resume",
+        "--max-updates",
+        "2",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+}
