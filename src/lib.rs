@@ -9,5 +9,6 @@ pub mod config;
 pub mod eval;
 pub mod policy;
 pub mod predict;
+pub mod progress;
 pub mod sensor;
 pub mod sim;

@@ -13,7 +13,6 @@ use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::time::Duration;
 
 use anyhow::{Context, Result};
-use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde::Serialize;
 
@@ -53,17 +52,10 @@ pub fn evaluate(
     if let Some(dir) = opts.record_dir {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     }
-    let bar = if opts.progress {
-        ProgressBar::new(n as u64)
-    } else {
-        ProgressBar::hidden()
-    };
-    bar.set_style(
-        ProgressStyle::with_template(
-            "{prefix} [{bar:30}] {pos}/{len} episodes  {elapsed}<{eta}  {msg}",
-        )
-        .expect("valid template")
-        .progress_chars("=> "),
+    let bar = crate::progress::bar(
+        opts.progress,
+        n as u64,
+        "{prefix} [{bar:30}] {pos}/{len} episodes  {elapsed}<{eta}  {msg}",
     );
     bar.set_prefix(format!(
         "{} {} fov {}°",

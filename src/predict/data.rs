@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use anyhow::{Context, Result};
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::ProgressBar;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -210,17 +210,10 @@ fn collect_split(
 /// the training ones in the predictor-data stream, so the splits never share an episode.
 pub fn collect(config: &Config, progress: bool) -> WindowFile {
     let d = &config.predictor.data;
-    let bar = if progress {
-        ProgressBar::new((d.train_episodes + d.val_episodes) as u64)
-    } else {
-        ProgressBar::hidden()
-    };
-    bar.set_style(
-        ProgressStyle::with_template(
-            "collecting windows [{bar:30}] {pos}/{len} episodes  {elapsed}<{eta}",
-        )
-        .expect("valid template")
-        .progress_chars("=> "),
+    let bar = crate::progress::bar(
+        progress,
+        (d.train_episodes + d.val_episodes) as u64,
+        "collecting windows [{bar:30}] {pos}/{len} episodes  {elapsed}<{eta}",
     );
     let train = collect_split(config, 0, d.train_episodes, &bar);
     let val = collect_split(config, d.train_episodes as u64, d.val_episodes, &bar);

@@ -11,7 +11,6 @@ use anyhow::{Context, Result};
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::prelude::*;
-use indicatif::{ProgressBar, ProgressStyle};
 use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
 
@@ -265,17 +264,10 @@ pub fn train(
 
     let batches_per_epoch = train.windows.div_ceil(t.batch_size);
     let total_updates = batches_per_epoch * t.epochs;
-    let bar = if opts.progress {
-        ProgressBar::new(total_updates as u64)
-    } else {
-        ProgressBar::hidden()
-    };
-    bar.set_style(
-        ProgressStyle::with_template(
-            "training GST [{bar:30}] {pos}/{len} updates  {elapsed}<{eta}  {msg}",
-        )
-        .expect("valid template")
-        .progress_chars("=> "),
+    let bar = crate::progress::bar(
+        opts.progress,
+        total_updates as u64,
+        "training GST [{bar:30}] {pos}/{len} updates  {elapsed}<{eta}  {msg}",
     );
     bar.set_position(progress.updates as u64);
     let started = std::time::Instant::now();
