@@ -276,11 +276,7 @@ fn config_path_beside(csv: &Path, policy: &str, scenario: Scenario, fov: f64) ->
 }
 
 fn save_config(config: &Config, path: &Path) -> Result<()> {
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    }
-    std::fs::write(path, config.to_toml())
-        .with_context(|| format!("cannot write {}", path.display()))
+    crate::files::write_atomic(path, config.to_toml())
 }
 
 fn load_config(path: Option<&Path>) -> Result<Config> {
@@ -407,9 +403,7 @@ fn run_predictor(action: &PredictorCommand) -> Result<()> {
                 crate::predict::HORIZON
             );
             if let Some(path) = &args.csv {
-                if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-                    std::fs::create_dir_all(dir)?;
-                }
+                crate::files::ensure_parent_dir(path)?;
                 let mut w = csv::Writer::from_path(path)
                     .with_context(|| format!("cannot create {}", path.display()))?;
                 for (name, e, m) in &rows {

@@ -7,6 +7,7 @@
 pub mod cli;
 pub mod config;
 pub mod eval;
+pub mod files;
 pub mod policy;
 pub mod predict;
 pub mod progress;

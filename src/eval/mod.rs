@@ -217,9 +217,7 @@ pub fn format_table(rows: &[EvalRow]) -> String {
 /// Writes rows to `path`; with `append`, adds them to an existing file after checking that its
 /// header is this version's.
 pub fn write_rows(path: &Path, rows: &[EvalRow], append: bool) -> Result<()> {
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    }
+    crate::files::ensure_parent_dir(path)?;
     let existing = append
         && path.exists()
         && std::fs::metadata(path)

@@ -46,14 +46,15 @@ pub struct WindowFile {
 const FORMAT: &str = "bnbrl-gst-windows-v1";
 
 impl WindowSet {
-    fn empty(humans: usize) -> Self {
+    pub fn empty(humans: usize) -> Self {
         WindowSet {
             humans,
             ..WindowSet::default()
         }
     }
 
-    fn append(&mut self, other: WindowSet) {
+    /// Appends `other`'s windows (same human count) after this set's.
+    pub fn append(&mut self, other: WindowSet) {
         self.windows += other.windows;
         self.positions.extend(other.positions);
         self.visible.extend(other.visible);
@@ -87,15 +88,8 @@ impl WindowSet {
 
 impl WindowFile {
     pub fn save(&self, path: &Path) -> Result<()> {
-        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir)
-                .with_context(|| format!("cannot create {}", dir.display()))?;
-        }
         let bytes = postcard::to_stdvec(self).context("cannot encode the windows")?;
-        let tmp = path.with_extension("tmp");
-        std::fs::write(&tmp, bytes).with_context(|| format!("cannot write {}", tmp.display()))?;
-        std::fs::rename(&tmp, path)
-            .with_context(|| format!("cannot move {} to {}", tmp.display(), path.display()))
+        crate::files::write_atomic(path, bytes)
     }
 
     pub fn load(path: &Path) -> Result<WindowFile> {

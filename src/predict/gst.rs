@@ -33,7 +33,7 @@
 
 use std::path::Path;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use burn::module::Module;
 use burn::nn::{LayerNorm, LayerNormConfig, Linear, LinearConfig};
 use burn::prelude::*;
@@ -111,10 +111,6 @@ pub struct GstModel {
 pub struct GstBatch {
     pub scenes: usize,
     pub humans: usize,
-    /// Observed displacements `[S, N, L−1, 2]` (zero where invalid).
-    pub displacements: Tensor<4>,
-    /// Observed positions at the end of each displacement `[S, N, L−1, 2]` (zero where invalid).
-    pub positions: Tensor<4>,
     /// Network input per observed step `[S, N, L−1, 4]`: displacement / 0.25 m, position / 5 m.
     pub features: Tensor<4>,
     /// Validity of each observed displacement `[S, N, L−1]` (1 or 0).
@@ -136,7 +132,6 @@ impl GstBatch {
         let (s, n) = (obs.scenes, obs.humans);
         let steps = OBS_LEN - 1;
         let mut disp = vec![0.0f32; s * n * steps * 2];
-        let mut pos = vec![0.0f32; s * n * steps * 2];
         let mut features = vec![0.0f32; s * n * steps * 4];
         let mut valid = vec![0.0f32; s * n * steps];
         let mut last = vec![0.0f32; s * n * 2];
@@ -150,8 +145,6 @@ impl GstBatch {
                     let i = a * steps + (t - 1);
                     disp[i * 2] = p[0] - q[0];
                     disp[i * 2 + 1] = p[1] - q[1];
-                    pos[i * 2] = p[0];
-                    pos[i * 2 + 1] = p[1];
                     features[i * 4] = disp[i * 2] / DISPLACEMENT_UNIT as f32;
                     features[i * 4 + 1] = disp[i * 2 + 1] / DISPLACEMENT_UNIT as f32;
                     features[i * 4 + 2] = p[0] / POSITION_UNIT as f32;
@@ -173,8 +166,6 @@ impl GstBatch {
         GstBatch {
             scenes: s,
             humans: n,
-            displacements: Tensor::from_data(TensorData::new(disp, [s, n, steps, 2]), device),
-            positions: Tensor::from_data(TensorData::new(pos, [s, n, steps, 2]), device),
             features: Tensor::from_data(TensorData::new(features, [s, n, steps, 4]), device),
             valid: Tensor::from_data(TensorData::new(valid, [s, n, steps]), device),
             predicted: Tensor::from_data(TensorData::new(predicted, [s, n]), device),
@@ -410,7 +401,7 @@ impl GstModel {
 
     pub fn forward(&self, batch: &GstBatch, mut gumbel: Option<GumbelSampling>) -> GstOutput {
         let (s, n) = (batch.scenes, batch.humans);
-        let device = batch.displacements.device();
+        let device = batch.features.device();
         let d = self.lstm.dim;
         let mut state = (
             Tensor::<3>::zeros([s, n, d], &device),
@@ -561,8 +552,7 @@ pub fn save_model(model: &GstModel, path: &Path) -> Result<()> {
         .clone()
         .save_file(&tmp)
         .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", tmp.display()))?;
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("cannot move {} to {}", tmp.display(), path.display()))
+    crate::files::rename_into_place(&tmp, path)
 }
 
 /// Inference wrapper: the model in validation mode on the plain CPU device.
@@ -855,16 +845,10 @@ mod tests {
     /// Held-out windows that no training run used (the test seed stream).
     fn held_out_windows(episodes: u64) -> WindowSet {
         let config = crate::config::Config::default();
-        let mut set = WindowSet::default();
+        let mut set = WindowSet::empty(config.sim.human_count);
         for i in 0..episodes {
             let seed = crate::sim::seeds::episode_seed(crate::sim::seeds::SeedPurpose::Test, 77, i);
-            let w = crate::predict::data::episode_windows(&config, seed, 3);
-            set.humans = w.humans;
-            set.windows += w.windows;
-            set.positions.extend(w.positions);
-            set.visible.extend(w.visible);
-            set.future.extend(w.future);
-            set.future_valid.extend(w.future_valid);
+            set.append(crate::predict::data::episode_windows(&config, seed, 3));
         }
         set
     }

@@ -169,13 +169,6 @@ impl Paths {
     }
 }
 
-fn write_atomic(path: &Path, text: &str) -> Result<()> {
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, text).with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("cannot move {} to {}", tmp.display(), path.display()))
-}
-
 fn cosine_lr(lr: f64, lr_final: f64, update: usize, total: usize) -> f64 {
     let frac = (update as f64 / total.max(1) as f64).min(1.0);
     lr_final + 0.5 * (lr - lr_final) * (1.0 + (std::f64::consts::PI * frac).cos())
@@ -237,8 +230,7 @@ pub fn train(
             )
         })?;
     } else {
-        std::fs::write(&paths.config, config.to_toml())
-            .with_context(|| format!("cannot write {}", paths.config.display()))?;
+        crate::files::write_atomic(&paths.config, config.to_toml())?;
         let mut w = csv::Writer::from_path(&paths.log)?;
         w.write_record([
             "epoch",
@@ -282,8 +274,8 @@ pub fn train(
         optim
             .save(&tmp)
             .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", tmp.display()))?;
-        std::fs::rename(&tmp, &paths.checkpoint_optim)?;
-        write_atomic(&paths.checkpoint_state, &toml::to_string(progress)?)
+        crate::files::rename_into_place(&tmp, &paths.checkpoint_optim)?;
+        crate::files::write_atomic(&paths.checkpoint_state, toml::to_string(progress)?)
     };
 
     while progress.epoch < t.epochs {
