@@ -24,6 +24,8 @@ pub struct Cli {
 
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// Train a learned policy (gst_hh_attn, dsrnn) with recurrent PPO.
+    Train(TrainArgs),
     /// Evaluate a policy on the fixed test episodes and print (and optionally save) its metrics.
     Eval(EvalArgs),
     /// Draw one recorded episode (from `eval --record DIR`) as an SVG.
@@ -81,10 +83,38 @@ pub struct PredictorEvalArgs {
 }
 
 #[derive(Debug, Args)]
+pub struct TrainArgs {
+    /// TOML configuration (see configs/quick.toml, configs/gst_hh_attn.toml, configs/dsrnn.toml).
+    #[arg(long, value_name = "FILE")]
+    pub config: PathBuf,
+    /// Output folder (overrides train.out_dir).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Training seed: weights, action noise, training episodes (overrides train.seed).
+    #[arg(long, value_name = "SEED")]
+    pub seed: Option<u64>,
+    /// Environment steps of the whole run (overrides train.total_steps).
+    #[arg(long, value_name = "N")]
+    pub steps: Option<usize>,
+    /// Continue the run in the output folder from its checkpoint, exactly.
+    #[arg(long)]
+    pub resume: bool,
+    /// Stop (with a checkpoint) after this many updates in this invocation.
+    #[arg(long, value_name = "N")]
+    pub max_updates: Option<usize>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+#[derive(Debug, Args)]
 pub struct EvalArgs {
     /// TOML configuration; keys it omits take their defaults (see configs/default.toml).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
+    /// A folder written by `bnbrl train` (config.toml + model.bpk): evaluates that network.
+    #[arg(long, value_name = "DIR")]
+    pub checkpoint: Option<PathBuf>,
     /// Policy to evaluate (overrides policy.kind).
     #[arg(long, value_enum)]
     pub policy: Option<PolicyKind>,
@@ -144,6 +174,7 @@ macro_rules! say {
 pub fn run() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
+        Command::Train(args) => run_train(&args),
         Command::Eval(args) => run_eval(&args),
         Command::Render(args) => run_render(&args),
         Command::Predictor { action } => run_predictor(&action),
@@ -157,6 +188,36 @@ pub fn resolve_eval_config(args: &EvalArgs) -> Result<Config> {
         Some(path) => (Config::load(path)?, path.display().to_string()),
         None => (Config::default(), "built-in defaults".to_string()),
     };
+    if let Some(dir) = &args.checkpoint {
+        let run = checkpoint_config(dir)?;
+        if args.config.is_none() {
+            // The run's own settings (sim, sensor, predictor) are the evaluation's defaults.
+            config = run.clone();
+            config.eval = crate::config::EvalConfig::default();
+        }
+        if let Some(kind) = args.policy {
+            anyhow::ensure!(
+                kind == run.policy.kind,
+                "{} holds a `{}` network, but --policy {} was requested",
+                dir.display(),
+                run.policy.kind.name(),
+                kind.name()
+            );
+        }
+        if args.config.is_some() && config.policy.kind.is_learned() {
+            anyhow::ensure!(
+                config.policy.kind == run.policy.kind && config.policy.net == run.policy.net,
+                "{} holds a `{}` network ({:?}) but {origin} configures a `{}` one ({:?})",
+                dir.display(),
+                run.policy.kind.name(),
+                run.policy.net.widths(),
+                config.policy.kind.name(),
+                config.policy.net.widths()
+            );
+        }
+        config.policy = run.policy;
+        config.sim.human_count = run.sim.human_count;
+    }
     let mut flags: Vec<(&str, &str)> = Vec::new();
     if let Some(kind) = args.policy {
         config.policy.kind = kind;
@@ -191,8 +252,118 @@ pub fn resolve_eval_config(args: &EvalArgs) -> Result<Config> {
     Ok(config)
 }
 
+/// The resolved config a training run saved in `dir`.
+fn checkpoint_config(dir: &Path) -> Result<Config> {
+    let path = dir.join("config.toml");
+    anyhow::ensure!(
+        path.exists(),
+        "{} is not a training folder: expected {} and model.bpk written by `bnbrl train`",
+        dir.display(),
+        path.display()
+    );
+    let config = Config::load(&path)?;
+    anyhow::ensure!(
+        config.policy.kind.is_learned(),
+        "{} was not written by `bnbrl train` (policy.kind = {})",
+        path.display(),
+        config.policy.kind.name()
+    );
+    Ok(config)
+}
+
+fn run_train(args: &TrainArgs) -> Result<()> {
+    let mut config = Config::load(&args.config)?;
+    let mut flags: Vec<(&str, &str)> = Vec::new();
+    if let Some(out) = &args.out {
+        config.train.out_dir = out.clone();
+    }
+    if let Some(seed) = args.seed {
+        config.train.seed = seed;
+    }
+    if let Some(steps) = args.steps {
+        config.train.total_steps = steps;
+        flags.push(("train.total_steps", "--steps"));
+    }
+    config.validate().map_err(|v| {
+        let origin = flags
+            .iter()
+            .find(|(key, _)| *key == v.key)
+            .map_or(args.config.display().to_string(), |(_, flag)| {
+                format!("command-line flag {flag}")
+            });
+        v.with_origin(origin)
+    })?;
+    let mut val_config = config.clone();
+    val_config.eval.episodes = config.train.eval_episodes;
+    let base = config.train.seed;
+    let mut validate = |model: &crate::policy::net::ActorCritic| {
+        let results = eval::learned::evaluate_network(
+            &val_config,
+            Scenario::Standard,
+            model,
+            &|i| eval::validation_episode_seed(base, i),
+            false,
+            None,
+        )?;
+        let s = metrics::summarize(&results);
+        Ok(crate::rl::train::Validation {
+            success_rate: s.sr_pct / 100.0,
+            collision_rate: s.cr_pct / 100.0,
+            timeout_rate: s.tr_pct / 100.0,
+            nav_time_s: s.nt_s,
+        })
+    };
+    let started = std::time::Instant::now();
+    let outcome = crate::rl::train::train(
+        &config,
+        crate::rl::train::TrainOptions {
+            progress: !args.quiet,
+            resume: args.resume,
+            max_updates: args.max_updates,
+            validate: Some(&mut validate),
+        },
+    )?;
+    if outcome.interrupted {
+        say!("interrupted: checkpoint written; continue with --resume");
+    }
+    say!(
+        "{} updates, {} environment steps ({:.0} steps/s in this run), {:.1} s; training SR over the last episodes {}",
+        outcome.updates,
+        outcome.global_step,
+        outcome.steps_per_s,
+        started.elapsed().as_secs_f64(),
+        outcome
+            .last_success_rate
+            .map_or("-".into(), |sr| format!("{:.1} %", 100.0 * sr))
+    );
+    let p = &outcome.profile;
+    let pct = |x: f64| 100.0 * x / p.total_s.max(1e-9);
+    say!(
+        "time: simulator {:.1} %, predictor {:.1} %, acting {:.1} %, PPO updates {:.1} %, other {:.1} %",
+        pct(p.simulator_s),
+        pct(p.predictor_s),
+        pct(p.acting_s),
+        pct(p.update_s),
+        pct(p.total_s - p.simulator_s - p.predictor_s - p.acting_s - p.update_s)
+    );
+    say!(
+        "wrote {} (evaluate with `bnbrl eval --checkpoint {}`)",
+        outcome.out_dir.join("model.bpk").display(),
+        outcome.out_dir.display()
+    );
+    Ok(())
+}
+
 fn run_eval(args: &EvalArgs) -> Result<()> {
     let config = resolve_eval_config(args)?;
+    let network = match &args.checkpoint {
+        Some(dir) => Some(crate::rl::train::load_model(
+            &config,
+            &dir.join("model.bpk"),
+            &burn::prelude::Device::flex(),
+        )?),
+        None => None,
+    };
     let policy = config.policy.kind.name();
     let fov = config.sensor.fov_deg;
     let scenario = config.eval.scenario;
@@ -209,6 +380,7 @@ fn run_eval(args: &EvalArgs) -> Result<()> {
             &EvalOptions {
                 record_dir,
                 progress,
+                network: network.as_ref(),
             },
         )?;
         Ok(metrics::EvalRow::new(

@@ -20,6 +20,8 @@ pub struct Config {
     pub policy: PolicyConfig,
     pub eval: EvalConfig,
     pub predictor: PredictorConfig,
+    pub reward: RewardConfig,
+    pub train: TrainConfig,
 }
 
 /// The crowd simulator (SPEC §1). Lengths in metres, times in seconds, speeds in m/s.
@@ -167,18 +169,30 @@ impl Default for BlinkConfig {
     }
 }
 
-/// Which policy drives the robot (SPEC §6). The learned kinds join as their issues land.
+/// Which policy drives the robot (SPEC §6). The belief-aided kinds join with their issue.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
+#[value(rename_all = "snake_case")]
 pub enum PolicyKind {
     Orca,
+    /// CrowdNav++: HH self-attention over current + predicted positions, RH attention, GRU.
+    GstHhAttn,
+    /// DS-RNN: spatial edge GRUs, temporal edge GRU, edge attention, node GRU.
+    Dsrnn,
 }
 
 impl PolicyKind {
     pub fn name(self) -> &'static str {
         match self {
             PolicyKind::Orca => "orca",
+            PolicyKind::GstHhAttn => "gst_hh_attn",
+            PolicyKind::Dsrnn => "dsrnn",
         }
+    }
+
+    /// Whether the policy is a trained network (needs a checkpoint to evaluate).
+    pub fn is_learned(self) -> bool {
+        !matches!(self, PolicyKind::Orca)
     }
 }
 
@@ -187,6 +201,7 @@ impl PolicyKind {
 pub struct PolicyConfig {
     pub kind: PolicyKind,
     pub orca: OrcaPolicyConfig,
+    pub net: NetConfig,
 }
 
 impl Default for PolicyConfig {
@@ -194,6 +209,236 @@ impl Default for PolicyConfig {
         PolicyConfig {
             kind: PolicyKind::Orca,
             orca: OrcaPolicyConfig::default(),
+            net: NetConfig::default(),
+        }
+    }
+}
+
+/// Width presets of the learned policies (SPEC §6).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum NetPreset {
+    /// Sized for training on a 2-core CPU.
+    Compact,
+    /// The reference widths (≈ 2.5 M parameters for `gst_hh_attn`).
+    Paper,
+}
+
+/// Network widths: a preset, and any width set here overrides the preset's.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct NetConfig {
+    pub preset: NetPreset,
+    /// Hidden width of the human embedding MLP (paper 128).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub human_hidden: Option<usize>,
+    /// Human embedding width, also the HH attention width (paper 512).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub human_embed: Option<usize>,
+    /// Heads of the HH self-attention (paper 8).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub heads: Option<usize>,
+    /// Query/key width of the robot–human attention (paper 64).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rh_attn_dim: Option<usize>,
+    /// Robot state embedding width (paper 256).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub robot_embed: Option<usize>,
+    /// GRU hidden width (paper 128).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gru_dim: Option<usize>,
+    /// Width of each of the two hidden layers of the actor and of the critic (paper 256).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub head_hidden: Option<usize>,
+    /// DS-RNN spatial-edge GRU width per human (paper 256).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub edge_dim: Option<usize>,
+}
+
+impl Default for NetConfig {
+    fn default() -> Self {
+        NetConfig {
+            preset: NetPreset::Compact,
+            human_hidden: None,
+            human_embed: None,
+            heads: None,
+            rh_attn_dim: None,
+            robot_embed: None,
+            gru_dim: None,
+            head_hidden: None,
+            edge_dim: None,
+        }
+    }
+}
+
+/// Resolved widths of a learned policy.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct NetWidths {
+    pub human_hidden: usize,
+    pub human_embed: usize,
+    pub heads: usize,
+    pub rh_attn_dim: usize,
+    pub robot_embed: usize,
+    pub gru_dim: usize,
+    pub head_hidden: usize,
+    pub edge_dim: usize,
+}
+
+impl NetConfig {
+    pub fn widths(&self) -> NetWidths {
+        let base = match self.preset {
+            NetPreset::Compact => NetWidths {
+                human_hidden: 64,
+                human_embed: 64,
+                heads: 4,
+                rh_attn_dim: 32,
+                robot_embed: 64,
+                gru_dim: 64,
+                head_hidden: 64,
+                edge_dim: 32,
+            },
+            NetPreset::Paper => NetWidths {
+                human_hidden: 128,
+                human_embed: 512,
+                heads: 8,
+                rh_attn_dim: 64,
+                robot_embed: 256,
+                gru_dim: 128,
+                head_hidden: 256,
+                edge_dim: 256,
+            },
+        };
+        NetWidths {
+            human_hidden: self.human_hidden.unwrap_or(base.human_hidden),
+            human_embed: self.human_embed.unwrap_or(base.human_embed),
+            heads: self.heads.unwrap_or(base.heads),
+            rh_attn_dim: self.rh_attn_dim.unwrap_or(base.rh_attn_dim),
+            robot_embed: self.robot_embed.unwrap_or(base.robot_embed),
+            gru_dim: self.gru_dim.unwrap_or(base.gru_dim),
+            head_hidden: self.head_hidden.unwrap_or(base.head_hidden),
+            edge_dim: self.edge_dim.unwrap_or(base.edge_dim),
+        }
+    }
+}
+
+/// The reward of SPEC §5 (the seed's equation (13)).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RewardConfig {
+    /// Reward for reaching the goal.
+    pub goal: f64,
+    /// Reward for a collision (negative); also R_col of the prediction term.
+    pub collision: f64,
+    /// Danger zone: gap to the nearest human's edge below this (m) gives the TGRF penalty.
+    pub danger_dist: f64,
+    /// TGRF weight w_disc.
+    pub danger_weight: f64,
+    /// TGRF width σ_disc (m).
+    pub danger_sigma: f64,
+    /// A predicted position within this distance of the robot (m) counts as a predicted
+    /// collision.
+    pub pred_radius: f64,
+    /// The prediction term at step k is R_col / 2^(k + pred_exponent_offset): 0 follows the
+    /// seed, 1 the reference code.
+    pub pred_exponent_offset: i32,
+    /// Whether R_pred is used at all (DS-RNN trains without it, as in the paper).
+    pub use_prediction: bool,
+    /// Weight of the potential term R_pot = w · (d_goal^{t−1} − d_goal^t).
+    pub potential: f64,
+}
+
+impl Default for RewardConfig {
+    fn default() -> Self {
+        RewardConfig {
+            goal: 10.0,
+            collision: -10.0,
+            danger_dist: 0.5,
+            danger_weight: 0.25,
+            danger_sigma: 0.2,
+            pred_radius: 0.6,
+            pred_exponent_offset: 0,
+            use_prediction: true,
+            potential: 1.5,
+        }
+    }
+}
+
+/// Recurrent PPO (SPEC §7). Defaults are the reference's settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Environments stepped in parallel.
+    #[serde(deserialize_with = "whole_number")]
+    pub envs: usize,
+    /// Steps per environment per rollout.
+    #[serde(deserialize_with = "whole_number")]
+    pub rollout: usize,
+    /// Minibatches per epoch; each holds envs / minibatches whole env sequences.
+    #[serde(deserialize_with = "whole_number")]
+    pub minibatches: usize,
+    #[serde(deserialize_with = "whole_number")]
+    pub epochs: usize,
+    pub clip: f64,
+    /// Clip the value loss like the policy loss.
+    pub clip_value: bool,
+    pub value_coef: f64,
+    pub entropy_coef: f64,
+    pub lr: f64,
+    /// Decay the learning rate linearly to 0 over `total_steps`.
+    pub lr_anneal: bool,
+    pub adam_eps: f64,
+    /// Each parameter tensor's gradient is rescaled to at most this L2 norm (burn clips per
+    /// tensor; the reference clips the global norm); 0 disables.
+    pub max_grad_norm: f64,
+    pub gamma: f64,
+    pub gae_lambda: f64,
+    /// Normalise advantages over each rollout.
+    pub normalize_advantages: bool,
+    /// Environment steps of the whole run (all environments together).
+    #[serde(deserialize_with = "whole_number")]
+    pub total_steps: usize,
+    /// Seed of weight initialisation, action noise and the training episodes.
+    pub seed: u64,
+    /// Where checkpoints, progress.csv and the resolved config go.
+    pub out_dir: PathBuf,
+    /// A checkpoint is written every this many updates (and at the end and on Ctrl-C).
+    #[serde(deserialize_with = "whole_number")]
+    pub checkpoint_every: usize,
+    /// Validation (on validation seeds, mean action) every this many updates; 0 disables.
+    #[serde(deserialize_with = "whole_number")]
+    pub eval_every: usize,
+    #[serde(deserialize_with = "whole_number")]
+    pub eval_episodes: usize,
+    /// Threads stepping the environments; 0 uses every core.
+    #[serde(deserialize_with = "whole_number")]
+    pub threads: usize,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig {
+            envs: 16,
+            rollout: 30,
+            minibatches: 2,
+            epochs: 5,
+            clip: 0.2,
+            clip_value: true,
+            value_coef: 0.5,
+            entropy_coef: 0.0,
+            lr: 4e-5,
+            lr_anneal: false,
+            adam_eps: 1e-5,
+            max_grad_norm: 0.5,
+            gamma: 0.99,
+            gae_lambda: 0.95,
+            normalize_advantages: true,
+            total_steps: 10_000_000,
+            seed: 425,
+            out_dir: PathBuf::from("runs/train"),
+            checkpoint_every: 50,
+            eval_every: 0,
+            eval_episodes: 100,
+            threads: 0,
         }
     }
 }
@@ -711,6 +956,64 @@ impl Config {
             2.0,
         );
         c.count("eval.threads", self.eval.threads, 0, 1024);
+        let w = self.policy.net.widths();
+        for (key, v) in [
+            ("policy.net.human_hidden", w.human_hidden),
+            ("policy.net.human_embed", w.human_embed),
+            ("policy.net.rh_attn_dim", w.rh_attn_dim),
+            ("policy.net.robot_embed", w.robot_embed),
+            ("policy.net.gru_dim", w.gru_dim),
+            ("policy.net.head_hidden", w.head_hidden),
+            ("policy.net.edge_dim", w.edge_dim),
+        ] {
+            c.count(key, v, 1, 8192);
+        }
+        c.count("policy.net.heads", w.heads, 1, 64);
+        if !w.human_embed.is_multiple_of(w.heads.max(1)) {
+            c.fail(
+                "policy.net.heads",
+                w.heads.to_string(),
+                format!("a divisor of policy.net.human_embed ({})", w.human_embed),
+            );
+        }
+        let r = &self.reward;
+        c.closed("reward.goal", r.goal, -1e6, 1e6);
+        c.closed("reward.collision", r.collision, -1e6, 1e6);
+        c.closed("reward.danger_dist", r.danger_dist, 0.0, 100.0);
+        c.closed("reward.danger_weight", r.danger_weight, 0.0, 1e6);
+        c.open_closed("reward.danger_sigma", r.danger_sigma, 0.0, 100.0);
+        c.closed("reward.pred_radius", r.pred_radius, 0.0, 100.0);
+        c.closed(
+            "reward.pred_exponent_offset",
+            f64::from(r.pred_exponent_offset),
+            -10.0,
+            10.0,
+        );
+        c.closed("reward.potential", r.potential, -1e6, 1e6);
+        let t = &self.train;
+        c.count("train.envs", t.envs, 1, 4096);
+        c.count("train.rollout", t.rollout, 1, 100_000);
+        c.count("train.minibatches", t.minibatches, 1, t.envs.max(1));
+        if !t.envs.is_multiple_of(t.minibatches.max(1)) {
+            c.fail(
+                "train.minibatches",
+                t.minibatches.to_string(),
+                format!("a divisor of train.envs ({})", t.envs),
+            );
+        }
+        c.count("train.epochs", t.epochs, 1, 1000);
+        c.closed("train.clip", t.clip, 0.0, 10.0);
+        c.closed("train.value_coef", t.value_coef, 0.0, 1e3);
+        c.closed("train.entropy_coef", t.entropy_coef, -1e3, 1e3);
+        c.open_closed("train.lr", t.lr, 0.0, 10.0);
+        c.open_closed("train.adam_eps", t.adam_eps, 0.0, 1.0);
+        c.closed("train.max_grad_norm", t.max_grad_norm, 0.0, 1e6);
+        c.closed("train.gamma", t.gamma, 0.0, 1.0);
+        c.closed("train.gae_lambda", t.gae_lambda, 0.0, 1.0);
+        c.count("train.total_steps", t.total_steps, 1, usize::MAX);
+        c.count("train.checkpoint_every", t.checkpoint_every, 1, usize::MAX);
+        c.count("train.eval_episodes", t.eval_episodes, 1, 1_000_000);
+        c.count("train.threads", t.threads, 0, 1024);
         match c.first {
             Some(v) => Err(v),
             None => Ok(()),

@@ -15,3 +15,16 @@ pub fn bar(show: bool, len: u64, template: &str) -> ProgressBar {
     bar.set_style(style.progress_chars("=> "));
     bar
 }
+
+static INTERRUPTED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+static HANDLER: std::sync::Once = std::sync::Once::new();
+
+/// Whether Ctrl-C was pressed since the process started. The first call installs the handler
+/// (once per process); long jobs poll this at points where they can write a checkpoint.
+pub fn interrupt_requested() -> bool {
+    HANDLER.call_once(|| {
+        // Without a handler (another library installed one) Ctrl-C keeps its default meaning.
+        let _ = ctrlc::set_handler(|| INTERRUPTED.store(true, std::sync::atomic::Ordering::SeqCst));
+    });
+    INTERRUPTED.load(std::sync::atomic::Ordering::SeqCst)
+}

@@ -395,3 +395,126 @@ fn ctrl_c_stops_predictor_training_with_a_checkpoint_that_resumes() {
     ]);
     assert!(out.status.success(), "{}", stderr(&out));
 }
+
+/// A tiny training config: few humans, a small network, constant-velocity predictions.
+fn tiny_train_config(dir: &Path, kind: &str) -> std::path::PathBuf {
+    std::fs::create_dir_all(dir).unwrap();
+    let config = dir.join(format!("{kind}.toml"));
+    std::fs::write(
+        &config,
+        format!(
+            "[sim]\nhuman_count = 3\n[policy]\nkind = \"{kind}\"\n\
+             [policy.net]\nhuman_hidden = 8\nhuman_embed = 8\nheads = 2\nrh_attn_dim = 8\n\
+             robot_embed = 8\ngru_dim = 8\nhead_hidden = 8\nedge_dim = 8\n\
+             [predictor]\nkind = \"const_vel\"\n\
+             [train]\nenvs = 4\nrollout = 8\nminibatches = 2\nepochs = 2\nlr = 1e-3\n\
+             total_steps = 128\nout_dir = \"{}\"\neval_every = 2\neval_episodes = 4\n",
+            dir.join(kind).display()
+        ),
+    )
+    .unwrap();
+    config
+}
+
+#[test]
+fn train_then_evaluate_the_checkpoint_through_the_binary() {
+    let dir = tempfile::tempdir().unwrap();
+    for kind in ["gst_hh_attn", "dsrnn"] {
+        let config = tiny_train_config(dir.path(), kind);
+        let out = bnbrl(&["train", "--config", config.to_str().unwrap(), "--quiet"]);
+        assert!(out.status.success(), "{kind}: {}", stderr(&out));
+        assert!(stdout(&out).contains("4 updates"), "{}", stdout(&out));
+        let run = dir.path().join(kind);
+        for f in ["model.bpk", "config.toml", "checkpoint/state.bin"] {
+            assert!(run.join(f).exists(), "{kind}: no {f}");
+        }
+        let progress = csv_rows(&run.join("progress.csv"));
+        assert_eq!(progress.len(), 4);
+        let header = std::fs::read_to_string(run.join("progress.csv")).unwrap();
+        for col in [
+            "global_step",
+            "sps",
+            "episodic_return",
+            "success_rate",
+            "approx_kl",
+            "clipfrac",
+            "explained_variance",
+            "kl_bnn",
+        ] {
+            assert!(header.lines().next().unwrap().contains(col), "{col}");
+        }
+        assert_eq!(csv_rows(&run.join("validation.csv")).len(), 2);
+        let csv_path = dir.path().join("eval.csv");
+        let out = bnbrl(&[
+            "eval",
+            "--checkpoint",
+            run.to_str().unwrap(),
+            "--episodes",
+            "6",
+            "--quiet",
+            "--csv",
+            csv_path.to_str().unwrap(),
+            "--append",
+        ]);
+        assert!(out.status.success(), "{kind}: {}", stderr(&out));
+        assert!(stdout(&out).contains(kind), "{}", stdout(&out));
+    }
+    let rows = csv_rows(&dir.path().join("eval.csv"));
+    assert_eq!(rows.len(), 2);
+    assert_eq!((&rows[0][0], &rows[1][0]), ("gst_hh_attn", "dsrnn"));
+
+    // A checkpoint of one kind asked to be another is a clear error.
+    let run = dir.path().join("gst_hh_attn");
+    let out = bnbrl(&[
+        "eval",
+        "--checkpoint",
+        run.to_str().unwrap(),
+        "--policy",
+        "dsrnn",
+        "--quiet",
+    ]);
+    assert!(
+        !out.status.success()
+            && stderr(&out).contains("gst_hh_attn")
+            && stderr(&out).contains("dsrnn"),
+        "{}",
+        stderr(&out)
+    );
+    // Weights that do not fit the saved config name the file and the network expected.
+    std::fs::copy(dir.path().join("dsrnn/model.bpk"), run.join("model.bpk")).unwrap();
+    let out = bnbrl(&["eval", "--checkpoint", run.to_str().unwrap(), "--quiet"]);
+    assert!(
+        !out.status.success()
+            && stderr(&out).contains("model.bpk")
+            && stderr(&out).contains("gst_hh_attn"),
+        "{}",
+        stderr(&out)
+    );
+    // Missing folders and learned policies without a checkpoint say what is expected.
+    let out = bnbrl(&["eval", "--checkpoint", "/nonexistent/run", "--quiet"]);
+    assert!(
+        !out.status.success() && stderr(&out).contains("config.toml"),
+        "{}",
+        stderr(&out)
+    );
+    let out = bnbrl(&["eval", "--policy", "dsrnn", "--quiet"]);
+    assert!(
+        !out.status.success() && stderr(&out).contains("--checkpoint"),
+        "{}",
+        stderr(&out)
+    );
+    // Resuming a folder without a checkpoint is a clear error too.
+    let config = tiny_train_config(&dir.path().join("fresh"), "dsrnn");
+    let out = bnbrl(&[
+        "train",
+        "--config",
+        config.to_str().unwrap(),
+        "--resume",
+        "--quiet",
+    ]);
+    assert!(
+        !out.status.success() && stderr(&out).contains("no checkpoint"),
+        "{}",
+        stderr(&out)
+    );
+}

@@ -34,7 +34,7 @@ static GLOBAL: Counting = Counting;
 fn stepping_episodes_allocates_nothing_after_warm_up() {
     let config = Config::default();
     let mut runner = EpisodeRunner::new(&config, Scenario::Blink, false);
-    let mut orca = policy::build(&config);
+    let mut orca = policy::build(&config).unwrap();
     // Warm-up: buffers grow to the crowd size once.
     for seed in 0..3 {
         runner.run(orca.as_mut(), 0, seed);

@@ -2,6 +2,7 @@
 //! table, the CSV rows, trajectory recordings and their rendering.
 
 pub mod intrusion;
+pub mod learned;
 pub mod metrics;
 pub mod paper;
 pub mod record;
@@ -30,11 +31,18 @@ pub struct EvalOptions<'a> {
     pub record_dir: Option<&'a Path>,
     /// Show a progress bar (on stderr, and only on a terminal).
     pub progress: bool,
+    /// The trained network, for learned policy kinds.
+    pub network: Option<&'a crate::policy::net::ActorCritic>,
 }
 
 /// Seed of test episode `index` for base seed `base`: the same scenario for every policy.
 pub fn test_episode_seed(base: u64, index: usize) -> u64 {
     episode_seed(SeedPurpose::Test, base, index as u64)
+}
+
+/// Seed of validation episode `index` (training-time evaluation; disjoint from test seeds).
+pub fn validation_episode_seed(base: u64, index: usize) -> u64 {
+    episode_seed(SeedPurpose::Validation, base, index as u64)
 }
 
 /// Runs `config.eval.episodes` test episodes of `scenario` with the configured policy on
@@ -45,13 +53,36 @@ pub fn evaluate(
     opts: &EvalOptions,
 ) -> Result<Vec<EpisodeResult>> {
     let n = config.eval.episodes;
+    if let Some(dir) = opts.record_dir {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
+    if config.policy.kind.is_learned() {
+        let model = opts.network.ok_or_else(|| {
+            anyhow::anyhow!(
+                "policy `{}` is a trained network: evaluate it with `bnbrl eval --checkpoint DIR` \
+                 (a folder written by `bnbrl train`)",
+                config.policy.kind.name()
+            )
+        })?;
+        let base = config.eval.seed;
+        let results = learned::evaluate_network(
+            config,
+            scenario,
+            model,
+            &|i| test_episode_seed(base, i),
+            opts.progress,
+            opts.record_dir,
+        )?;
+        if let Some(dir) = opts.record_dir {
+            write_episode_index(&dir.join("episodes.csv"), &results)?;
+        }
+        return Ok(results);
+    }
+    policy::build(config)?; // fails early, with the reason, for policies built elsewhere
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(config.eval.threads)
         .build()
         .context("cannot start the evaluation thread pool")?;
-    if let Some(dir) = opts.record_dir {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    }
     let bar = crate::progress::bar(
         opts.progress,
         n as u64,
@@ -76,7 +107,7 @@ pub fn evaluate(
                 || {
                     (
                         EpisodeRunner::new(config, scenario, record),
-                        policy::build(config),
+                        policy::build(config).expect("checked before the pool started"),
                     )
                 },
                 |(runner, policy), index| {

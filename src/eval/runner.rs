@@ -132,7 +132,7 @@ mod tests {
     fn episode_runs_to_an_outcome_and_counts_every_decision_step() {
         let config = Config::default();
         let mut runner = EpisodeRunner::new(&config, Scenario::Standard, false);
-        let mut p = policy::build(&config);
+        let mut p = policy::build(&config).unwrap();
         let r = runner.run(p.as_mut(), 0, 11);
         assert_eq!(r.decision_steps, r.steps);
         assert!(r.steps >= 1 && r.steps <= 200);
@@ -149,7 +149,7 @@ mod tests {
     #[test]
     fn episodes_are_reproducible_and_independent_of_runner_history() {
         let config = Config::default();
-        let mut p = policy::build(&config);
+        let mut p = policy::build(&config).unwrap();
         let mut fresh = EpisodeRunner::new(&config, Scenario::Blink, false);
         let a = fresh.run(p.as_mut(), 3, 99);
         let mut used = EpisodeRunner::new(&config, Scenario::Blink, false);
@@ -163,7 +163,7 @@ mod tests {
     fn recording_holds_one_state_per_step_plus_the_initial_one() {
         let config = Config::default();
         let mut runner = EpisodeRunner::new(&config, Scenario::Standard, true);
-        let mut p = policy::build(&config);
+        let mut p = policy::build(&config).unwrap();
         let r = runner.run(p.as_mut(), 0, 4);
         let rec = runner.recording().unwrap();
         assert_eq!(

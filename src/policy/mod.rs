@@ -1,6 +1,9 @@
 //! Policies: what drives the robot (SPEC §6). A policy sees only an [`Observation`]: the
 //! robot's own state (proprioception) and the sensor's scan, never the world's hidden state.
 
+pub mod features;
+pub mod learned;
+pub mod net;
 pub mod orca;
 
 use crate::config::{Config, PolicyKind};
@@ -40,9 +43,18 @@ pub trait Policy: Send {
     fn act(&mut self, obs: &Observation) -> Vec2;
 }
 
-/// The policy `config.policy.kind` names.
-pub fn build(config: &Config) -> Box<dyn Policy> {
+/// The per-environment policy `config.policy.kind` names; learned policies are batched
+/// across environments instead (see [`learned::Agent`]) and give an error here.
+pub fn build(config: &Config) -> anyhow::Result<Box<dyn Policy>> {
     match config.policy.kind {
-        PolicyKind::Orca => Box::new(orca::OrcaRobot::new(&config.policy.orca, config.sim.dt)),
+        PolicyKind::Orca => Ok(Box::new(orca::OrcaRobot::new(
+            &config.policy.orca,
+            config.sim.dt,
+        ))),
+        kind => anyhow::bail!(
+            "policy `{}` is a trained network: evaluate it with `bnbrl eval --checkpoint DIR` \
+             (a folder written by `bnbrl train`)",
+            kind.name()
+        ),
     }
 }

@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 use super::history::History;
 use super::{HORIZON, OBS_LEN, Observed};
 use crate::config::{Config, Scenario};
-use crate::policy::{self, Observation};
+use crate::policy::{self, Observation, Policy};
 use crate::sensor::{Lidar, Scan};
 use crate::sim::World;
 use crate::sim::seeds::{SeedPurpose, episode_seed};
@@ -121,7 +121,8 @@ pub fn episode_windows(config: &Config, seed: u64, stride: usize) -> WindowSet {
     let n = config.sim.human_count;
     let mut world = World::new(&config.sim);
     let lidar = Lidar::new(&config.sensor, Scenario::Standard, &config.blink);
-    let mut robot = policy::build(config);
+    // Windows always come from the ORCA robot, whatever policy the config names.
+    let mut robot = policy::orca::OrcaRobot::new(&config.policy.orca, config.sim.dt);
     let mut history = History::new(n);
     let mut scan = Scan::default();
     world.reset(seed);

@@ -51,6 +51,11 @@ impl History {
         }
     }
 
+    /// Whether human `id` (the same person as now) was visible at the step before the newest.
+    pub fn seen_at_previous_step(&self, id: usize) -> bool {
+        self.visible[id * OBS_LEN + OBS_LEN - 2]
+    }
+
     /// Writes this history as scene `scene` of `out` (which must have the same human count).
     pub fn write_scene(&self, out: &mut Observed, scene: usize) {
         assert_eq!(out.humans, self.humans, "scene width");

@@ -4,8 +4,6 @@
 //! so a resumed run replays the same batches).
 
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context, Result};
 use burn::module::Module;
@@ -246,13 +244,7 @@ pub fn train(
         w.flush()?;
     }
 
-    let interrupted = Arc::new(AtomicBool::new(false));
-    {
-        let flag = interrupted.clone();
-        // A second handler cannot be installed in one process (tests run several trainings);
-        // then Ctrl-C simply keeps its default meaning.
-        let _ = ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst));
-    }
+    crate::progress::interrupt_requested(); // installs the Ctrl-C handler
 
     let batches_per_epoch = train.windows.div_ceil(t.batch_size);
     let total_updates = batches_per_epoch * t.epochs;
@@ -339,7 +331,7 @@ pub fn train(
                 done_here as f64 / started.elapsed().as_secs_f64()
             ));
             let limit = opts.max_updates.is_some_and(|m| done_here >= m);
-            if interrupted.load(Ordering::SeqCst) || limit {
+            if crate::progress::interrupt_requested() || limit {
                 save_checkpoint(&model, &optim, &progress)?;
                 gst::save_model(&model, &paths.model)?;
                 bar.finish_and_clear();

@@ -1,0 +1,236 @@
+//! Evaluation of a trained network with the same episodes and metrics as every other policy.
+//!
+//! The network is batched across environments, so episodes run in lockstep: up to
+//! [`LOCKSTEP_ENVS`] episode slots, stepped in parallel, one predictor call and one network
+//! forward per step for all of them; a slot whose episode ended takes the next episode index.
+//! Actions are the Gaussian's mean (SPEC §6). Results come back in episode order, and an
+//! episode's result depends only on its seed and the network.
+
+use std::path::Path;
+use std::time::Duration;
+
+use anyhow::{Context, Result};
+use rayon::prelude::*;
+
+use super::metrics::EpisodeResult;
+use super::runner::EpisodeRunner;
+use crate::config::{Config, Scenario};
+use crate::policy::features::{ObservationBuilder, Observations, predictor_for};
+use crate::policy::learned::{Agent, Decision};
+use crate::policy::net::ActorCritic;
+use crate::sim::Outcome;
+use crate::sim::Vec2;
+
+/// Episodes run side by side.
+pub const LOCKSTEP_ENVS: usize = 64;
+
+/// Runs episodes `0..config.eval.episodes` whose seeds `seed_of(index)` gives.
+pub fn evaluate_network(
+    config: &Config,
+    scenario: Scenario,
+    model: &ActorCritic,
+    seed_of: &(dyn Fn(usize) -> u64 + Sync),
+    progress: bool,
+    record_dir: Option<&Path>,
+) -> Result<Vec<EpisodeResult>> {
+    let episodes = config.eval.episodes;
+    let slots = episodes.min(LOCKSTEP_ENVS);
+    let humans = config.sim.human_count;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(config.eval.threads)
+        .build()
+        .context("cannot start the evaluation thread pool")?;
+    let record = record_dir.is_some();
+    let mut runners: Vec<EpisodeRunner> = (0..slots)
+        .map(|_| EpisodeRunner::new(config, scenario, record))
+        .collect();
+    let mut builder = ObservationBuilder::new(slots, humans, predictor_for(config)?);
+    let mut agent = Agent::new(model.clone(), burn::prelude::Device::flex(), slots);
+    let mut obs = Observations::new(slots, humans);
+    let mut decision = Decision::default();
+    // (episode index, seed) of each slot; None once the queue is empty.
+    let mut current: Vec<Option<(usize, u64)>> = vec![None; slots];
+    let mut keep = vec![false; slots];
+    let mut next = 0usize;
+    let mut results: Vec<Option<EpisodeResult>> = vec![None; episodes];
+
+    let bar = crate::progress::bar(
+        progress,
+        episodes as u64,
+        "{prefix} [{bar:30}] {pos}/{len} episodes  {elapsed}<{eta}  {msg}",
+    );
+    bar.set_prefix(format!(
+        "{} {} fov {}°",
+        config.policy.kind.name(),
+        scenario.name(),
+        config.sensor.fov_deg
+    ));
+    bar.enable_steady_tick(Duration::from_millis(250));
+    let started = std::time::Instant::now();
+    let (mut successes, mut steps) = (0usize, 0u64);
+
+    for (s, slot) in current.iter_mut().enumerate() {
+        let seed = seed_of(next);
+        runners[s].reset(seed);
+        builder.reset_env(s, runners[s].scan());
+        *slot = Some((next, seed));
+        next += 1;
+    }
+    loop {
+        for (s, runner) in runners.iter().enumerate() {
+            if current[s].is_some() {
+                builder.write(s, &runner.observation(), &mut obs);
+            }
+        }
+        agent.act(&obs, &keep, None, &mut decision);
+        keep.fill(true);
+        let actions = &decision.actions;
+        let outcomes: Vec<Option<Outcome>> = pool.install(|| {
+            runners
+                .par_iter_mut()
+                .zip(current.par_iter())
+                .enumerate()
+                .map(|(s, (runner, slot))| {
+                    slot.and_then(|_| {
+                        runner.step(Vec2::new(
+                            f64::from(actions[2 * s]),
+                            f64::from(actions[2 * s + 1]),
+                        ))
+                    })
+                })
+                .collect()
+        });
+        for (s, runner) in runners.iter().enumerate() {
+            if current[s].is_some() && outcomes[s].is_none() {
+                builder.push(s, runner.scan());
+            }
+        }
+        for s in 0..slots {
+            let (Some(_), Some((index, seed))) = (outcomes[s], current[s]) else {
+                continue;
+            };
+            let result = runners[s].finish(index, seed);
+            if let (Some(dir), Some(rec)) = (record_dir, runners[s].recording()) {
+                rec.write_csv(&dir.join(super::record::episode_file_name(index)))?;
+            }
+            successes += usize::from(result.outcome == Outcome::Success);
+            steps += u64::from(result.steps);
+            results[index] = Some(result);
+            bar.inc(1);
+            bar.set_message(format!(
+                "SR {:.1}%  {:.0} steps/s",
+                100.0 * successes as f64 / bar.position() as f64,
+                steps as f64 / started.elapsed().as_secs_f64().max(1e-9)
+            ));
+            if next < episodes {
+                let seed = seed_of(next);
+                runners[s].reset(seed);
+                builder.reset_env(s, runners[s].scan());
+                current[s] = Some((next, seed));
+                keep[s] = false;
+                next += 1;
+            } else {
+                current[s] = None;
+            }
+        }
+        if current.iter().all(Option::is_none) {
+            break;
+        }
+        builder.predict_all()?;
+    }
+    bar.finish_and_clear();
+    Ok(results
+        .into_iter()
+        .map(|r| r.expect("every episode index was run"))
+        .collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{PolicyKind, PredictorKind};
+    use crate::rl::train::{TrainOptions, train};
+
+    #[test]
+    fn ppo_learns_to_reach_the_goal_without_humans() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut c = Config::default();
+        c.sim.human_count = 0;
+        c.policy.kind = PolicyKind::GstHhAttn;
+        c.predictor.kind = PredictorKind::ConstVel;
+        c.reward.use_prediction = false;
+        c.train.lr = 1e-3;
+        c.train.total_steps = 200 * 480;
+        c.train.out_dir = dir.path().to_path_buf();
+        let opts = TrainOptions {
+            progress: false,
+            resume: false,
+            max_updates: None,
+            validate: None,
+        };
+        train(&c, opts).unwrap();
+        let model = crate::rl::train::load_model(
+            &c,
+            &dir.path().join("model.bpk"),
+            &burn::prelude::Device::flex(),
+        )
+        .unwrap();
+        c.eval.episodes = 100;
+        let results = evaluate_network(
+            &c,
+            Scenario::Standard,
+            &model,
+            &|i| super::super::test_episode_seed(0, i),
+            false,
+            None,
+        )
+        .unwrap();
+        let successes = results
+            .iter()
+            .filter(|r| r.outcome == Outcome::Success)
+            .count();
+        assert!(
+            successes >= 90,
+            "{successes} of 100 episodes reached the goal"
+        );
+    }
+
+    #[test]
+    fn lockstep_evaluation_does_not_depend_on_the_number_of_episodes() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut c = crate::rl::train::tests::tiny_config(dir.path(), PolicyKind::Dsrnn);
+        c.train.total_steps = 24;
+        train(
+            &c,
+            TrainOptions {
+                progress: false,
+                resume: false,
+                max_updates: None,
+                validate: None,
+            },
+        )
+        .unwrap();
+        let model = crate::rl::train::load_model(
+            &c,
+            &dir.path().join("model.bpk"),
+            &burn::prelude::Device::flex(),
+        )
+        .unwrap();
+        let run = |episodes: usize| {
+            let mut c = c.clone();
+            c.eval.episodes = episodes;
+            evaluate_network(
+                &c,
+                Scenario::Blink,
+                &model,
+                &|i| 1000 + i as u64,
+                false,
+                None,
+            )
+            .unwrap()
+        };
+        let (few, many) = (run(5), run(70));
+        assert_eq!(few[..], many[..5]);
+        assert_eq!(many.len(), 70);
+    }
+}

@@ -1,0 +1,424 @@
+//! The recurrent actor-critic networks of the learned policies (SPEC §6), in burn.
+//!
+//! - `gst_hh_attn` (CrowdNav++): robot embedding; human embedding of [U_t, Û] per sorted
+//!   slot; human–human multi-head self-attention masked by detection; robot–human attention
+//!   pooling; GRU over [v_RH, robot embedding]; actor and critic MLPs on the GRU state.
+//! - `dsrnn` (DS-RNN): per-human spatial edge GRU on the relative position of each human id,
+//!   temporal edge GRU on the robot's velocity, edge attention (temporal state queries spatial
+//!   states), node GRU over [robot embedding, attended spatial state, temporal state].
+//!
+//! Both map a *sequence* of observations `[T·B]` (row t·B + b) and the recurrent state of the B
+//! environments at its start to action means, values and the final state, so that a rollout
+//! step (T = 1) and a PPO minibatch of whole 30-step sequences run the same code. Everything
+//! that is not recurrent runs once on all T·B rows; only the GRUs loop over time.
+//!
+//! Tensor conversion happens in one place: [`SeqInput::from_observations`].
+
+use burn::module::{Module, Param};
+use burn::prelude::*;
+
+use super::features::{HUMAN_FEATURES, Observations, ROBOT_FEATURES};
+use crate::config::{NetWidths, PolicyKind};
+use crate::nn::{Activation, AttentionPool, GruCell, Mlp, MultiHeadAttention, tensor};
+
+/// Action dimension: (vx, vy).
+pub const ACTION_DIM: usize = 2;
+
+/// A sequence of observations as tensors.
+pub struct SeqInput {
+    pub steps: usize,
+    pub envs: usize,
+    pub humans: usize,
+    /// `[T·B, ROBOT_FEATURES]`.
+    pub robot: Tensor<2>,
+    /// `[T·B, H, HUMAN_FEATURES]`.
+    pub human: Tensor<3>,
+    /// `[T·B, H]`.
+    pub mask: Tensor<2>,
+    /// `[T·B, H, 2]`.
+    pub id_position: Tensor<3>,
+    /// `[T·B, H]`.
+    pub id_seen: Tensor<2>,
+    /// `[T·B, H]`.
+    pub id_seen_before: Tensor<2>,
+    /// `[T, B]`: 0 where an episode starts at that step (the recurrent state is reset).
+    pub keep: Tensor<2>,
+}
+
+impl SeqInput {
+    /// The one place where observations become network tensors. `steps[t]` holds the B
+    /// environments' observations at step t; `keep[t·B + b]` is false where env b starts an
+    /// episode at step t.
+    pub fn from_observations(steps: &[&Observations], keep: &[bool], device: &Device) -> Self {
+        let t = steps.len();
+        let (b, h) = (steps[0].envs, steps[0].humans);
+        assert_eq!(keep.len(), t * b, "one keep flag per env and step");
+        let cat = |f: &dyn Fn(&Observations) -> &Vec<f32>| -> Vec<f32> {
+            let mut v = Vec::with_capacity(t * f(steps[0]).len());
+            for s in steps {
+                v.extend_from_slice(f(s));
+            }
+            v
+        };
+        SeqInput {
+            steps: t,
+            envs: b,
+            humans: h,
+            robot: tensor(cat(&|o| &o.robot), [t * b, ROBOT_FEATURES], device),
+            human: tensor(cat(&|o| &o.human), [t * b, h, HUMAN_FEATURES], device),
+            mask: tensor(cat(&|o| &o.mask), [t * b, h], device),
+            id_position: tensor(cat(&|o| &o.id_position), [t * b, h, 2], device),
+            id_seen: tensor(cat(&|o| &o.id_seen), [t * b, h], device),
+            id_seen_before: tensor(cat(&|o| &o.id_seen_before), [t * b, h], device),
+            keep: tensor(
+                keep.iter().map(|&k| f32::from(u8::from(k))).collect(),
+                [t, b],
+                device,
+            ),
+        }
+    }
+}
+
+/// Network outputs for a sequence.
+pub struct SeqOutput {
+    /// `[T·B, 2]` action means (m/s before the simulator's rescaling).
+    pub mean: Tensor<2>,
+    /// `[T·B]` state values.
+    pub value: Tensor<1>,
+    /// `[B, S]` recurrent state after the last step.
+    pub state: Tensor<2>,
+}
+
+#[derive(Module, Debug)]
+pub struct HhAttnNet {
+    robot_embed: Mlp,
+    human_embed: Mlp,
+    hh_attention: MultiHeadAttention,
+    rh_attention: AttentionPool,
+    gru: GruCell,
+}
+
+#[derive(Module, Debug)]
+pub struct DsrnnNet {
+    robot_embed: Mlp,
+    temporal_embed: Mlp,
+    temporal_gru: GruCell,
+    spatial_embed: Mlp,
+    spatial_gru: GruCell,
+    edge_attention: AttentionPool,
+    node_gru: GruCell,
+    humans: usize,
+}
+
+#[derive(Module, Debug)]
+pub struct ActorCritic {
+    hh_attn: Option<HhAttnNet>,
+    dsrnn: Option<DsrnnNet>,
+    actor: Mlp,
+    critic: Mlp,
+    /// State-independent log standard deviation of each action component, init 0.
+    pub log_std: Param<Tensor<1>>,
+    state_dim: usize,
+}
+
+impl ActorCritic {
+    /// A freshly initialised network for `kind` with `humans` slots (weights from the
+    /// device's seeded generator).
+    pub fn new(kind: PolicyKind, w: &NetWidths, human_count: usize, device: &Device) -> Self {
+        let humans = super::features::slots(human_count);
+        let (hh_attn, dsrnn, core_dim, state_dim) = match kind {
+            PolicyKind::GstHhAttn => {
+                let net = HhAttnNet {
+                    robot_embed: Mlp::new(
+                        &[ROBOT_FEATURES, w.robot_embed],
+                        Activation::Relu,
+                        true,
+                        device,
+                    ),
+                    human_embed: Mlp::new(
+                        &[HUMAN_FEATURES, w.human_hidden, w.human_embed],
+                        Activation::Relu,
+                        true,
+                        device,
+                    ),
+                    hh_attention: MultiHeadAttention::new(
+                        w.human_embed,
+                        w.human_embed,
+                        w.human_embed,
+                        w.human_embed,
+                        w.heads,
+                        device,
+                    ),
+                    rh_attention: AttentionPool::new(
+                        w.robot_embed,
+                        w.human_embed,
+                        w.rh_attn_dim,
+                        device,
+                    ),
+                    gru: GruCell::new(w.human_embed + w.robot_embed, w.gru_dim, device),
+                };
+                (Some(net), None, w.gru_dim, w.gru_dim)
+            }
+            PolicyKind::Dsrnn => {
+                let e = w.edge_dim;
+                let net = DsrnnNet {
+                    robot_embed: Mlp::new(
+                        &[ROBOT_FEATURES, w.robot_embed],
+                        Activation::Relu,
+                        true,
+                        device,
+                    ),
+                    temporal_embed: Mlp::new(&[2, e], Activation::Relu, true, device),
+                    temporal_gru: GruCell::new(e, e, device),
+                    spatial_embed: Mlp::new(&[2, e], Activation::Relu, true, device),
+                    spatial_gru: GruCell::new(e, e, device),
+                    edge_attention: AttentionPool::new(e, e, w.rh_attn_dim, device),
+                    node_gru: GruCell::new(w.robot_embed + 2 * e, w.gru_dim, device),
+                    humans,
+                };
+                (None, Some(net), w.gru_dim, humans * e + e + w.gru_dim)
+            }
+            PolicyKind::Orca => panic!("ORCA has no network"),
+        };
+        let hid = w.head_hidden;
+        ActorCritic {
+            hh_attn,
+            dsrnn,
+            actor: Mlp::new(
+                &[core_dim, hid, hid, ACTION_DIM],
+                Activation::Tanh,
+                false,
+                device,
+            ),
+            critic: Mlp::new(&[core_dim, hid, hid, 1], Activation::Tanh, false, device),
+            log_std: Param::from_tensor(Tensor::zeros([ACTION_DIM], device)),
+            state_dim,
+        }
+    }
+
+    /// Width of one environment's recurrent state.
+    pub fn state_dim(&self) -> usize {
+        self.state_dim
+    }
+
+    pub fn forward(&self, input: &SeqInput, state: Tensor<2>) -> SeqOutput {
+        let (core, state) = match (&self.hh_attn, &self.dsrnn) {
+            (Some(net), _) => net.forward(input, state),
+            (_, Some(net)) => net.forward(input, state),
+            _ => unreachable!("an actor-critic has one architecture"),
+        };
+        let rows = core.dims()[0];
+        SeqOutput {
+            mean: self.actor.forward(core.clone()),
+            value: self.critic.forward(core).reshape([rows]),
+            state,
+        }
+    }
+}
+
+/// Runs a GRU over T steps of inputs `[T·B, in]` from state `[B, d]` with reset flags
+/// `keep [T, B]`; returns all states `[T·B, d]` and the last one.
+fn unroll(
+    gru: &GruCell,
+    x: Tensor<2>,
+    mut h: Tensor<2>,
+    keep: &Tensor<2>,
+    t: usize,
+    b: usize,
+) -> (Tensor<2>, Tensor<2>) {
+    let gi = gru.project_input(x);
+    let mut outs = Vec::with_capacity(t);
+    for s in 0..t {
+        let k = keep.clone().narrow(0, s, 1).reshape([b, 1]);
+        h = gru.step_projected(gi.clone().narrow(0, s * b, b), h * k);
+        outs.push(h.clone());
+    }
+    (Tensor::cat(outs, 0), h)
+}
+
+impl HhAttnNet {
+    fn forward(&self, input: &SeqInput, state: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+        let (t, b) = (input.steps, input.envs);
+        let robot = self.robot_embed.forward(input.robot.clone()); // [TB, R]
+        let humans = self.human_embed.forward(input.human.clone()); // [TB, H, E]
+        let mixed = self
+            .hh_attention
+            .forward(humans.clone(), humans, input.mask.clone());
+        let (v_rh, _) =
+            self.rh_attention
+                .forward(robot.clone(), mixed.clone(), mixed, input.mask.clone());
+        let x = Tensor::cat(vec![v_rh, robot], 1);
+        unroll(&self.gru, x, state, &input.keep, t, b)
+    }
+}
+
+impl DsrnnNet {
+    fn forward(&self, input: &SeqInput, state: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+        let (t, b, h) = (input.steps, input.envs, self.humans);
+        let e = self.spatial_gru.dim();
+        let g = self.node_gru.dim();
+        let robot = self.robot_embed.forward(input.robot.clone()); // [TB, R]
+        let temporal_in = self
+            .temporal_embed
+            .forward(input.robot.clone().narrow(1, 2, 2)); // robot velocity
+        let spatial_in = self.spatial_embed.forward(input.id_position.clone()); // [TB, H, e]
+        let mut spatial = state.clone().narrow(1, 0, h * e).reshape([b * h, e]);
+        let mut temporal = state.clone().narrow(1, h * e, e);
+        let mut node = state.narrow(1, h * e + e, g);
+        let mut outs = Vec::with_capacity(t);
+        for s in 0..t {
+            let rows = |x: Tensor<2>| x.narrow(0, s * b, b);
+            let keep = input.keep.clone().narrow(0, s, 1).reshape([b]);
+            // A human's edge state continues only while the same person stays detected.
+            let keep_edge = rows(input.id_seen_before.clone()) * keep.clone().reshape([b, 1]);
+            let x_sp = spatial_in.clone().narrow(0, s * b, b).reshape([b * h, e]);
+            spatial =
+                self.spatial_gru
+                    .forward_with_reset(x_sp, spatial, keep_edge.reshape([b * h]));
+            temporal = self.temporal_gru.forward_with_reset(
+                rows(temporal_in.clone()),
+                temporal,
+                keep.clone(),
+            );
+            let sp = spatial.clone().reshape([b, h, e]);
+            let (attended, _) = self.edge_attention.forward(
+                temporal.clone(),
+                sp.clone(),
+                sp,
+                rows(input.id_seen.clone()),
+            );
+            let x = Tensor::cat(vec![rows(robot.clone()), attended, temporal.clone()], 1);
+            node = self.node_gru.forward_with_reset(x, node, keep);
+            outs.push(node.clone());
+        }
+        let last = Tensor::cat(vec![spatial.reshape([b, h * e]), temporal, node], 1);
+        (Tensor::cat(outs, 0), last)
+    }
+}
+
+/// Number of trainable parameters.
+pub fn parameter_count(model: &ActorCritic) -> usize {
+    model.num_params()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::NetConfig;
+
+    fn obs(envs: usize, humans: usize, salt: f32) -> Observations {
+        let mut o = Observations::new(envs, humans);
+        for (i, v) in o.robot.iter_mut().enumerate() {
+            *v = (i as f32 * 0.3 + salt).sin();
+        }
+        for (i, v) in o.human.iter_mut().enumerate() {
+            *v = (i as f32 * 0.11 + salt).cos() * 3.0;
+        }
+        for (i, v) in o.id_position.iter_mut().enumerate() {
+            *v = (i as f32 * 0.17 + salt).sin() * 2.0;
+        }
+        o.mask.fill(1.0);
+        o.id_seen.fill(1.0);
+        o.id_seen_before.fill(1.0);
+        o
+    }
+
+    fn run(model: &ActorCritic, steps: &[Observations], device: &Device) -> Vec<f32> {
+        let refs: Vec<&Observations> = steps.iter().collect();
+        let b = steps[0].envs;
+        let input = SeqInput::from_observations(&refs, &vec![true; steps.len() * b], device);
+        let out = model.forward(&input, Tensor::zeros([b, model.state_dim()], device));
+        let mut v = out.mean.into_data().try_to_vec::<f32>().unwrap();
+        v.extend(out.value.into_data().try_to_vec::<f32>().unwrap());
+        v
+    }
+
+    fn close(a: &[f32], b: &[f32]) -> bool {
+        a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-5)
+    }
+
+    #[test]
+    fn a_masked_human_changes_nothing() {
+        let device = Device::flex();
+        device.seed(3);
+        let w = NetConfig::default().widths();
+        for kind in [PolicyKind::GstHhAttn, PolicyKind::Dsrnn] {
+            let model = ActorCritic::new(kind, &w, 4, &device);
+            let mut a = obs(2, 4, 0.0);
+            a.mask[3] = 0.0;
+            a.id_seen[3] = 0.0;
+            let mut b = a.clone();
+            for v in &mut b.human[3 * HUMAN_FEATURES..4 * HUMAN_FEATURES] {
+                *v += 7.0;
+            }
+            b.id_position[6] += 4.0;
+            let (ra, rb) = (
+                run(&model, &[a.clone()], &device),
+                run(&model, &[b], &device),
+            );
+            assert!(close(&ra, &rb), "{kind:?}: masked slot leaked");
+            // …while a detected human does matter.
+            let mut c = a.clone();
+            for v in &mut c.human[..HUMAN_FEATURES] {
+                *v += 1.0;
+            }
+            c.id_position[0] += 1.0;
+            assert!(!close(&ra, &run(&model, &[c], &device)), "{kind:?}");
+        }
+    }
+
+    #[test]
+    fn a_sequence_equals_its_steps_run_one_by_one_with_resets() {
+        let device = Device::flex();
+        device.seed(5);
+        let w = NetConfig::default().widths();
+        for kind in [PolicyKind::GstHhAttn, PolicyKind::Dsrnn] {
+            let model = ActorCritic::new(kind, &w, 3, &device);
+            let steps = [obs(2, 3, 0.0), obs(2, 3, 1.0), obs(2, 3, 2.0)];
+            // Env 1 starts a new episode at step 2.
+            let keep = [true, true, true, true, true, false];
+            let refs: Vec<&Observations> = steps.iter().collect();
+            let whole = model.forward(
+                &SeqInput::from_observations(&refs, &keep, &device),
+                Tensor::zeros([2, model.state_dim()], &device),
+            );
+            let whole_mean = whole.mean.into_data().try_to_vec::<f32>().unwrap();
+            let mut state = Tensor::zeros([2, model.state_dim()], &device);
+            for (t, s) in steps.iter().enumerate() {
+                let out = model.forward(
+                    &SeqInput::from_observations(&[s], &keep[t * 2..t * 2 + 2], &device),
+                    state,
+                );
+                let m = out.mean.into_data().try_to_vec::<f32>().unwrap();
+                assert!(
+                    close(&m, &whole_mean[t * 4..t * 4 + 4]),
+                    "{kind:?} step {t}"
+                );
+                state = out.state;
+            }
+            // The reset env's last step equals a fresh start on that observation.
+            let fresh = model.forward(
+                &SeqInput::from_observations(&[&steps[2]], &[true, true], &device),
+                Tensor::zeros([2, model.state_dim()], &device),
+            );
+            let f = fresh.mean.into_data().try_to_vec::<f32>().unwrap();
+            assert!(close(&f[2..4], &whole_mean[10..12]), "{kind:?} reset");
+        }
+    }
+
+    #[test]
+    fn paper_preset_has_the_reference_scale() {
+        let device = Device::flex();
+        let cfg = NetConfig {
+            preset: crate::config::NetPreset::Paper,
+            ..NetConfig::default()
+        };
+        let n = parameter_count(&ActorCritic::new(
+            PolicyKind::GstHhAttn,
+            &cfg.widths(),
+            20,
+            &device,
+        ));
+        assert!((1_500_000..3_500_000).contains(&n), "{n}");
+    }
+}

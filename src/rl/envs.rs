@@ -1,0 +1,320 @@
+//! The training environments: `train.envs` worlds stepped in parallel on a rayon pool, their
+//! observations built in one batch (one predictor call for all humans of all environments),
+//! rewards, and automatic reset into the next training episode.
+//!
+//! Training episode j of environment e has seed `episode_seed(Train, train.seed, e·2³² + j)`,
+//! a stream disjoint from validation and test episodes. Each environment remembers the actions
+//! of its current episode, so a checkpoint can rebuild the exact state by replaying them from
+//! the episode's seed (episodes are pure functions of seed and actions).
+
+use anyhow::{Context, Result};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::config::{Config, RewardConfig, Scenario};
+use crate::policy::Observation;
+use crate::policy::features::{ObservationBuilder, Observations};
+use crate::predict::{HORIZON, Predictor};
+use crate::rl::reward::{self, StepFacts};
+use crate::sensor::{Lidar, Scan};
+use crate::sim::seeds::{SeedPurpose, episode_seed};
+use crate::sim::{Outcome, StepReport, Vec2, World};
+
+/// One finished training episode.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeEnd {
+    pub outcome: Outcome,
+    pub episode_return: f64,
+    pub steps: u32,
+}
+
+/// What an environment needs to be rebuilt exactly (saved in checkpoints).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct EnvSnapshot {
+    pub episode: u64,
+    pub actions: Vec<[f32; 2]>,
+    pub episode_return: f64,
+}
+
+struct Env {
+    world: World,
+    lidar: Lidar,
+    scan: Scan,
+    snapshot: EnvSnapshot,
+    report: StepReport,
+    goal_distance_before: f64,
+}
+
+/// Per-step results for every environment.
+#[derive(Debug, Clone, Default)]
+pub struct StepResult {
+    pub rewards: Vec<f32>,
+    /// The episode ended with this step (any outcome).
+    pub dones: Vec<bool>,
+    /// It ended by the time limit: its value is bootstrapped from `final_obs`.
+    pub timeouts: Vec<bool>,
+    pub ended: Vec<EpisodeEnd>,
+}
+
+pub struct TrainEnvs {
+    envs: Vec<Env>,
+    builder: ObservationBuilder,
+    /// The observation each policy acts on next (after automatic resets).
+    pub obs: Observations,
+    /// The last observation of episodes that just ended (rows of other envs are stale).
+    pub final_obs: Observations,
+    reward: RewardConfig,
+    base_seed: u64,
+    pool: rayon::ThreadPool,
+    /// Wall time spent in the simulator+sensor and in the predictor (s), for profiling.
+    pub sim_seconds: f64,
+    pub predictor_seconds: f64,
+}
+
+impl TrainEnvs {
+    pub fn new(config: &Config, predictor: Option<Box<dyn Predictor>>) -> Result<Self> {
+        let n = config.train.envs;
+        let h = config.sim.human_count;
+        let envs = (0..n)
+            .map(|_| Env {
+                world: World::new(&config.sim),
+                lidar: Lidar::new(&config.sensor, Scenario::Standard, &config.blink),
+                scan: Scan::default(),
+                snapshot: EnvSnapshot::default(),
+                report: StepReport {
+                    outcome: None,
+                    min_gap: f64::INFINITY,
+                    robot_distance: 0.0,
+                },
+                goal_distance_before: 0.0,
+            })
+            .collect();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(config.train.threads)
+            .build()
+            .context("cannot start the environment thread pool")?;
+        Ok(TrainEnvs {
+            envs,
+            builder: ObservationBuilder::new(n, h, predictor),
+            obs: Observations::new(n, h),
+            final_obs: Observations::new(n, h),
+            reward: config.reward.clone(),
+            base_seed: config.train.seed,
+            pool,
+            sim_seconds: 0.0,
+            predictor_seconds: 0.0,
+        })
+    }
+
+    pub fn len(&self) -> usize {
+        self.envs.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.envs.is_empty()
+    }
+
+    fn seed(&self, env: usize, episode: u64) -> u64 {
+        episode_seed(
+            SeedPurpose::Train,
+            self.base_seed,
+            ((env as u64) << 32) | episode,
+        )
+    }
+
+    pub fn snapshots(&self) -> Vec<EnvSnapshot> {
+        self.envs.iter().map(|e| e.snapshot.clone()).collect()
+    }
+
+    /// Starts every environment at its first episode.
+    pub fn reset_all(&mut self) -> Result<()> {
+        let snapshots = vec![EnvSnapshot::default(); self.envs.len()];
+        self.restore(&snapshots)
+    }
+
+    /// Rebuilds every environment from its snapshot by replaying its episode's actions.
+    pub fn restore(&mut self, snapshots: &[EnvSnapshot]) -> Result<()> {
+        anyhow::ensure!(
+            snapshots.len() == self.envs.len(),
+            "the checkpoint holds {} environments but train.envs = {}",
+            snapshots.len(),
+            self.envs.len()
+        );
+        for (e, snapshot) in snapshots.iter().enumerate() {
+            let seed = self.seed(e, snapshot.episode);
+            let env = &mut self.envs[e];
+            env.snapshot = snapshot.clone();
+            env.world.reset(seed);
+            env.lidar.scan(&env.world, &mut env.scan);
+            self.builder.reset_env(e, &env.scan);
+            for a in &snapshot.actions {
+                let report = env.world.step(Vec2::new(f64::from(a[0]), f64::from(a[1])));
+                anyhow::ensure!(
+                    report.outcome.is_none(),
+                    "the checkpoint's episode of environment {e} ends before its recorded actions do"
+                );
+                env.lidar.scan(&env.world, &mut env.scan);
+                self.builder.push(e, &env.scan);
+            }
+        }
+        self.builder.predict_all()?;
+        for e in 0..self.envs.len() {
+            let env = &self.envs[e];
+            self.builder
+                .write(e, &Observation::new(&env.world, &env.scan), &mut self.obs);
+        }
+        Ok(())
+    }
+
+    /// Applies `actions` (`[E, 2]`) to every environment, computes rewards, and resets the
+    /// environments whose episode ended.
+    pub fn step(&mut self, actions: &[f32], out: &mut StepResult) -> Result<()> {
+        let n = self.envs.len();
+        let started = std::time::Instant::now();
+        self.pool.install(|| {
+            self.envs.par_iter_mut().enumerate().for_each(|(e, env)| {
+                let a = [actions[2 * e], actions[2 * e + 1]];
+                env.goal_distance_before = env.world.robot.position.distance(env.world.robot.goal);
+                env.report = env.world.step(Vec2::new(f64::from(a[0]), f64::from(a[1])));
+                env.snapshot.actions.push(a);
+                env.lidar.scan(&env.world, &mut env.scan);
+            });
+        });
+        self.sim_seconds += started.elapsed().as_secs_f64();
+        for (e, env) in self.envs.iter().enumerate() {
+            self.builder.push(e, &env.scan);
+        }
+        let started = std::time::Instant::now();
+        self.builder.predict_all()?;
+        self.predictor_seconds += started.elapsed().as_secs_f64();
+        out.rewards.clear();
+        out.dones.clear();
+        out.timeouts.clear();
+        out.ended.clear();
+        for e in 0..n {
+            let env = &self.envs[e];
+            self.builder
+                .write(e, &Observation::new(&env.world, &env.scan), &mut self.obs);
+            let robot = env.world.robot.position;
+            let penalty = if self.reward.use_prediction {
+                let builder = &self.builder;
+                reward::prediction_penalty(
+                    &self.reward,
+                    robot,
+                    env.scan.humans.iter().filter_map(|s| {
+                        builder.predicted(e, s.id, 0)?;
+                        let mut traj = [[0.0f32; 2]; HORIZON];
+                        for (k, p) in traj.iter_mut().enumerate() {
+                            *p = builder.predicted(e, s.id, k)?;
+                        }
+                        Some(traj)
+                    }),
+                )
+            } else {
+                0.0
+            };
+            let r = reward::reward(
+                &self.reward,
+                &StepFacts {
+                    outcome: env.report.outcome,
+                    min_gap: env.report.min_gap,
+                    goal_distance_before: env.goal_distance_before,
+                    goal_distance_after: robot.distance(env.world.robot.goal),
+                    prediction_penalty: penalty,
+                },
+            );
+            out.rewards.push(r as f32);
+            out.dones.push(env.report.outcome.is_some());
+            out.timeouts
+                .push(env.report.outcome == Some(Outcome::Timeout));
+        }
+        for e in 0..n {
+            self.envs[e].snapshot.episode_return += f64::from(out.rewards[e]);
+            let Some(outcome) = self.envs[e].report.outcome else {
+                continue;
+            };
+            self.final_obs.copy_env_from(e, &self.obs, e);
+            out.ended.push(EpisodeEnd {
+                outcome,
+                episode_return: self.envs[e].snapshot.episode_return,
+                steps: self.envs[e].world.steps(),
+            });
+            let episode = self.envs[e].snapshot.episode + 1;
+            let seed = self.seed(e, episode);
+            let env = &mut self.envs[e];
+            env.snapshot = EnvSnapshot {
+                episode,
+                actions: Vec::new(),
+                episode_return: 0.0,
+            };
+            env.world.reset(seed);
+            env.lidar.scan(&env.world, &mut env.scan);
+            self.builder.reset_env(e, &env.scan);
+            self.builder
+                .write(e, &Observation::new(&env.world, &env.scan), &mut self.obs);
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn config() -> Config {
+        let mut c = Config::default();
+        c.train.envs = 3;
+        c.train.threads = 1;
+        c.sim.human_count = 4;
+        c.predictor.kind = crate::config::PredictorKind::ConstVel;
+        c
+    }
+
+    fn envs(c: &Config) -> TrainEnvs {
+        let p = crate::predict::build(&c.predictor).unwrap();
+        let mut e = TrainEnvs::new(c, Some(p)).unwrap();
+        e.reset_all().unwrap();
+        e
+    }
+
+    #[test]
+    fn restoring_a_snapshot_rebuilds_the_same_observations() {
+        let c = config();
+        let mut a = envs(&c);
+        let mut out = StepResult::default();
+        for t in 0..37 {
+            let actions: Vec<f32> = (0..6).map(|i| ((t * 7 + i) as f32 * 0.9).sin()).collect();
+            a.step(&actions, &mut out).unwrap();
+        }
+        let mut b = envs(&c);
+        b.restore(&a.snapshots()).unwrap();
+        assert_eq!(a.obs, b.obs);
+        let actions = vec![0.5f32; 6];
+        let mut out_b = StepResult::default();
+        a.step(&actions, &mut out).unwrap();
+        b.step(&actions, &mut out_b).unwrap();
+        assert_eq!(out.rewards, out_b.rewards);
+        assert_eq!(a.obs, b.obs);
+    }
+
+    #[test]
+    fn ended_episodes_reset_into_the_next_training_episode() {
+        let mut c = config();
+        c.sim.time_limit_s = 1.0; // 4 steps
+        let mut e = envs(&c);
+        let mut out = StepResult::default();
+        for _ in 0..3 {
+            e.step(&[0.0; 6], &mut out).unwrap();
+            assert!(out.dones.iter().all(|d| !d));
+        }
+        e.step(&[0.0; 6], &mut out).unwrap();
+        assert!(out.timeouts.iter().all(|&t| t), "{:?}", out.timeouts);
+        assert_eq!(out.ended.len(), 3);
+        assert!(
+            e.snapshots()
+                .iter()
+                .all(|s| s.episode == 1 && s.actions.is_empty())
+        );
+        assert!(out.ended.iter().all(|x| x.steps == 4));
+    }
+}

@@ -1,0 +1,368 @@
+//! Recurrent PPO (SPEC §7): rollout storage, GAE with timeout bootstrapping, and the clipped
+//! policy/value update over minibatches of whole environment sequences.
+
+use burn::optim::{GradientsParams, ModuleOptimizer};
+use burn::prelude::*;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+
+use crate::config::TrainConfig;
+use crate::nn::{gaussian_entropy, gaussian_log_prob, tensor};
+use crate::policy::features::Observations;
+use crate::policy::net::{ACTION_DIM, ActorCritic, SeqInput};
+
+/// One rollout of T steps of E environments; arrays are `[T·E]`, t-major.
+pub struct Rollout {
+    pub steps: usize,
+    pub envs: usize,
+    pub obs: Vec<Observations>,
+    /// False where an episode starts at that step (the recurrent state resets).
+    pub keep: Vec<bool>,
+    pub actions: Vec<f32>,
+    pub log_probs: Vec<f32>,
+    pub values: Vec<f32>,
+    /// Rewards, with γ·V(final observation) added at timeouts.
+    pub rewards: Vec<f32>,
+    /// The episode ended with this step.
+    pub dones: Vec<bool>,
+    /// `[E, S]` recurrent state at the start of the rollout.
+    pub start_state: Vec<f32>,
+    /// `[E]` values of the observation after the last step.
+    pub last_values: Vec<f32>,
+}
+
+impl Rollout {
+    pub fn new(envs: usize) -> Self {
+        Rollout {
+            steps: 0,
+            envs,
+            obs: Vec::new(),
+            keep: Vec::new(),
+            actions: Vec::new(),
+            log_probs: Vec::new(),
+            values: Vec::new(),
+            rewards: Vec::new(),
+            dones: Vec::new(),
+            start_state: Vec::new(),
+            last_values: Vec::new(),
+        }
+    }
+
+    pub fn clear(&mut self, start_state: &[f32]) {
+        self.steps = 0;
+        self.obs.clear();
+        self.keep.clear();
+        self.actions.clear();
+        self.log_probs.clear();
+        self.values.clear();
+        self.rewards.clear();
+        self.dones.clear();
+        self.start_state = start_state.to_vec();
+        self.last_values.clear();
+    }
+}
+
+/// Generalised advantage estimation over `[T·E]` t-major arrays. `dones[t·E + e]` ends the
+/// episode after step t (no bootstrapping across it; timeouts carry their bootstrap in the
+/// reward already). Returns (advantages, returns).
+pub fn gae(
+    rewards: &[f32],
+    values: &[f32],
+    dones: &[bool],
+    last_values: &[f32],
+    envs: usize,
+    gamma: f64,
+    lambda: f64,
+) -> (Vec<f32>, Vec<f32>) {
+    let steps = rewards.len() / envs;
+    let mut adv = vec![0.0f32; rewards.len()];
+    for (e, &last) in last_values.iter().enumerate().take(envs) {
+        let mut next_adv = 0.0f64;
+        let mut next_value = f64::from(last);
+        for t in (0..steps).rev() {
+            let i = t * envs + e;
+            let live = if dones[i] { 0.0 } else { 1.0 };
+            let delta = f64::from(rewards[i]) + gamma * next_value * live - f64::from(values[i]);
+            next_adv = delta + gamma * lambda * live * next_adv;
+            adv[i] = next_adv as f32;
+            next_value = f64::from(values[i]);
+        }
+    }
+    let returns = adv.iter().zip(values).map(|(a, v)| a + v).collect();
+    (adv, returns)
+}
+
+/// Subtracts the mean and divides by the standard deviation (+1e-8).
+pub fn normalize(x: &mut [f32]) {
+    let n = x.len().max(1) as f64;
+    let mean = x.iter().map(|&v| f64::from(v)).sum::<f64>() / n;
+    let var = x
+        .iter()
+        .map(|&v| (f64::from(v) - mean).powi(2))
+        .sum::<f64>()
+        / n;
+    let sd = var.sqrt() + 1e-8;
+    for v in x {
+        *v = ((f64::from(*v) - mean) / sd) as f32;
+    }
+}
+
+/// 1 − Var(returns − values) / Var(returns); NaN when the returns do not vary.
+pub fn explained_variance(values: &[f32], returns: &[f32]) -> f64 {
+    let var = |x: &mut dyn Iterator<Item = f64>| {
+        let v: Vec<f64> = x.collect();
+        let n = v.len().max(1) as f64;
+        let m = v.iter().sum::<f64>() / n;
+        v.iter().map(|a| (a - m).powi(2)).sum::<f64>() / n
+    };
+    let vr = var(&mut returns.iter().map(|&r| f64::from(r)));
+    if vr == 0.0 {
+        return f64::NAN;
+    }
+    let vd = var(&mut returns.iter().zip(values).map(|(&r, &v)| f64::from(r - v)));
+    1.0 - vd / vr
+}
+
+/// The clipped surrogate objective's per-sample loss −min(A·r, A·clip(r, 1 ± ε)), written as
+/// max(−A·r, −A·clip(r)) as in CleanRL.
+pub fn clipped_policy_loss(advantages: Tensor<1>, ratio: Tensor<1>, clip: f64) -> Tensor<1> {
+    let pg1 = -(advantages.clone() * ratio.clone());
+    let pg2 = -(advantages * ratio.clamp(1.0 - clip, 1.0 + clip));
+    pg1.max_pair(pg2)
+}
+
+/// Means over one update, for progress.csv.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct UpdateStats {
+    pub policy_loss: f64,
+    pub value_loss: f64,
+    pub entropy: f64,
+    pub approx_kl: f64,
+    pub clipfrac: f64,
+    pub explained_variance: f64,
+}
+
+/// The minibatch's tensors, gathered from the rollout for envs `idx`.
+struct Minibatch {
+    input: SeqInput,
+    state: Tensor<2>,
+    actions: Tensor<2>,
+    old_log_probs: Tensor<1>,
+    old_values: Tensor<1>,
+    advantages: Tensor<1>,
+    returns: Tensor<1>,
+}
+
+fn gather(
+    r: &Rollout,
+    idx: &[usize],
+    adv: &[f32],
+    ret: &[f32],
+    state_dim: usize,
+    device: &Device,
+) -> Minibatch {
+    let (t, e, b) = (r.steps, r.envs, idx.len());
+    let mut steps = Vec::with_capacity(t);
+    for o in &r.obs {
+        let mut sub = Observations::new(b, o.humans);
+        for (j, &i) in idx.iter().enumerate() {
+            sub.copy_env_from(j, o, i);
+        }
+        steps.push(sub);
+    }
+    let refs: Vec<&Observations> = steps.iter().collect();
+    let pick = |v: &[f32]| -> Vec<f32> {
+        let mut out = Vec::with_capacity(t * b);
+        for s in 0..t {
+            for &i in idx {
+                out.push(v[s * e + i]);
+            }
+        }
+        out
+    };
+    let mut keep = Vec::with_capacity(t * b);
+    let mut actions = Vec::with_capacity(t * b * ACTION_DIM);
+    for s in 0..t {
+        for &i in idx {
+            keep.push(r.keep[s * e + i]);
+            actions.extend_from_slice(&r.actions[(s * e + i) * ACTION_DIM..][..ACTION_DIM]);
+        }
+    }
+    let mut state = Vec::with_capacity(b * state_dim);
+    for &i in idx {
+        state.extend_from_slice(&r.start_state[i * state_dim..(i + 1) * state_dim]);
+    }
+    Minibatch {
+        input: SeqInput::from_observations(&refs, &keep, device),
+        state: tensor(state, [b, state_dim], device),
+        actions: tensor(actions, [t * b, ACTION_DIM], device),
+        old_log_probs: tensor(pick(&r.log_probs), [t * b], device),
+        old_values: tensor(pick(&r.values), [t * b], device),
+        advantages: tensor(pick(adv), [t * b], device),
+        returns: tensor(pick(ret), [t * b], device),
+    }
+}
+
+/// One PPO update (all epochs and minibatches) of `model` on `rollout`. Fails on a non-finite
+/// loss, leaving the caller's last checkpoint as the last good state.
+#[allow(clippy::too_many_arguments)]
+pub fn update(
+    mut model: ActorCritic,
+    optim: &mut ModuleOptimizer,
+    rollout: &Rollout,
+    cfg: &TrainConfig,
+    lr: f64,
+    shuffle: &mut ChaCha8Rng,
+    device: &Device,
+) -> anyhow::Result<(ActorCritic, UpdateStats)> {
+    let (mut adv, ret) = gae(
+        &rollout.rewards,
+        &rollout.values,
+        &rollout.dones,
+        &rollout.last_values,
+        rollout.envs,
+        cfg.gamma,
+        cfg.gae_lambda,
+    );
+    if cfg.normalize_advantages {
+        normalize(&mut adv);
+    }
+    let state_dim = model.state_dim();
+    let per_batch = rollout.envs / cfg.minibatches;
+    let mut order: Vec<usize> = (0..rollout.envs).collect();
+    let mut sums = UpdateStats::default();
+    let mut count = 0.0;
+    let clip = cfg.clip;
+    for _ in 0..cfg.epochs {
+        order.shuffle(shuffle);
+        for idx in order.chunks(per_batch) {
+            let mb = gather(rollout, idx, &adv, &ret, state_dim, device);
+            let out = model.forward(&mb.input, mb.state);
+            let log_std = model.log_std.val();
+            let new_log_probs = gaussian_log_prob(out.mean, log_std.clone(), mb.actions);
+            let log_ratio = new_log_probs - mb.old_log_probs;
+            let ratio = log_ratio.clone().exp();
+            let policy_loss = clipped_policy_loss(mb.advantages, ratio.clone(), clip).mean();
+            let unclipped = (out.value.clone() - mb.returns.clone()).powi_scalar(2);
+            let value_loss = if cfg.clip_value {
+                let clipped =
+                    mb.old_values.clone() + (out.value - mb.old_values).clamp(-clip, clip);
+                let clipped = (clipped - mb.returns).powi_scalar(2);
+                unclipped.max_pair(clipped).mean() * 0.5
+            } else {
+                unclipped.mean() * 0.5
+            };
+            let entropy = gaussian_entropy(log_std);
+            let loss = policy_loss.clone() + value_loss.clone() * cfg.value_coef
+                - entropy.clone() * cfg.entropy_coef;
+            let loss_value = loss.clone().into_scalar::<f32>();
+            anyhow::ensure!(
+                loss_value.is_finite(),
+                "non-finite PPO loss ({loss_value}); training stopped"
+            );
+            let grads = GradientsParams::from_grads(loss.backward(), &model);
+            model = optim.step(lr, model, grads);
+            let ratio = ratio.detach();
+            let log_ratio = log_ratio.detach();
+            let approx_kl = ((ratio.clone() - 1.0) - log_ratio)
+                .mean()
+                .into_scalar::<f32>();
+            let clipfrac = (ratio - 1.0)
+                .abs()
+                .greater_elem(clip)
+                .float()
+                .mean()
+                .into_scalar::<f32>();
+            sums.policy_loss += f64::from(policy_loss.into_scalar::<f32>());
+            sums.value_loss += f64::from(value_loss.into_scalar::<f32>());
+            sums.entropy += f64::from(entropy.into_scalar::<f32>());
+            sums.approx_kl += f64::from(approx_kl);
+            sums.clipfrac += f64::from(clipfrac);
+            count += 1.0;
+        }
+    }
+    let stats = UpdateStats {
+        policy_loss: sums.policy_loss / count,
+        value_loss: sums.value_loss / count,
+        entropy: sums.entropy / count,
+        approx_kl: sums.approx_kl / count,
+        clipfrac: sums.clipfrac / count,
+        explained_variance: explained_variance(&rollout.values, &ret),
+    };
+    Ok((model, stats))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gae_matches_a_hand_computed_rollout_with_a_terminal_and_a_timeout() {
+        // One env, 4 steps, γ = 0.9, λ = 0.5. Step 1 is a collision (terminal); step 3 a
+        // timeout whose reward already carries γ·V(final) = 0.9 · 2.0.
+        let rewards = [1.0, -10.0, 0.5, 0.2 + 0.9 * 2.0];
+        let values = [0.5, 0.4, 0.3, 0.6];
+        let dones = [false, true, false, true];
+        let (adv, ret) = gae(&rewards, &values, &dones, &[7.0], 1, 0.9, 0.5);
+        let d3 = (0.2 + 1.8) - 0.6; // no bootstrap past the timeout: it is in the reward
+        let d2 = 0.5 + 0.9 * 0.6 - 0.3;
+        let a2 = d2 + 0.45 * d3;
+        let d1 = -10.0 - 0.4;
+        let d0 = 1.0 + 0.9 * 0.4 - 0.5;
+        let a0 = d0 + 0.45 * d1;
+        let expected = [a0, d1, a2, d3];
+        for (a, e) in adv.iter().zip(expected) {
+            assert!((f64::from(*a) - e).abs() < 1e-5, "{adv:?} vs {expected:?}");
+        }
+        assert!((ret[2] - (a2 as f32 + 0.3)).abs() < 1e-5);
+        // Without a done the last value bootstraps.
+        let (adv, _) = gae(&[1.0], &[0.5], &[false], &[7.0], 1, 0.9, 0.5);
+        assert!((adv[0] - (1.0 + 6.3 - 0.5)).abs() < 1e-5);
+    }
+
+    #[test]
+    fn gae_keeps_environments_apart() {
+        // Two envs interleaved t-major; env 1 is env 0 shifted.
+        let (a, _) = gae(
+            &[1.0, 2.0, 3.0, 4.0],
+            &[0.0; 4],
+            &[false; 4],
+            &[0.0, 0.0],
+            2,
+            1.0,
+            1.0,
+        );
+        assert_eq!(a, vec![4.0, 6.0, 3.0, 4.0]);
+    }
+
+    #[test]
+    fn clipping_stops_the_incentive_beyond_the_trust_region() {
+        let device = Device::flex().autodiff();
+        let adv = tensor(vec![1.0, 1.0, -1.0, -1.0], [4], &device);
+        let ratio = tensor(vec![1.5, 1.1, 0.5, 1.5], [4], &device).require_grad();
+        let loss = clipped_policy_loss(adv, ratio.clone(), 0.2);
+        let values = loss.clone().into_data().try_to_vec::<f32>().unwrap();
+        let expected = [-1.2, -1.1, 0.8, 1.5];
+        for (v, e) in values.iter().zip(expected) {
+            assert!((v - e).abs() < 1e-6, "{values:?}");
+        }
+        let grads = loss.sum().backward();
+        let g = ratio
+            .grad(&grads)
+            .unwrap()
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        // Beyond the trust region in the advantage's direction (ratio 1.5 on a good action,
+        // 0.5 on a bad one): no gradient at all; inside it, or against the advantage (a ratio
+        // that grew on a bad action), the full −A.
+        assert_eq!(g, vec![0.0, -1.0, 0.0, 1.0]);
+    }
+
+    #[test]
+    fn explained_variance_is_one_for_perfect_values() {
+        let r = [1.0, 2.0, 3.0];
+        assert!((explained_variance(&r, &r) - 1.0).abs() < 1e-12);
+        assert!(explained_variance(&[0.0; 3], &r) < 1e-9);
+    }
+}

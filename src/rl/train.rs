@@ -1,0 +1,648 @@
+//! `bnbrl train`: the PPO loop with progress bar, `progress.csv`, periodic validation,
+//! atomic checkpoints, Ctrl-C handling and exact resumption.
+//!
+//! Output folder (`train.out_dir` or `--out`):
+//! - `config.toml` — the resolved configuration (what `bnbrl eval --checkpoint` rebuilds);
+//! - `model.bpk` — the latest weights;
+//! - `progress.csv` — one row per update (SPEC §7 columns, CleanRL's names);
+//! - `validation.csv` — periodic evaluations on validation seeds (mean action);
+//! - `checkpoint/` — weights, Adam state and the training state (environment snapshots,
+//!   recurrent states, counters), each written to a temporary file and renamed.
+//!
+//! Exact resumption: the action noise and the minibatch shuffle of update u come from
+//! generators seeded by (train.seed, u), the environments are rebuilt by replaying their
+//! current episode's actions, and the recurrent states are saved, so N updates in one run equal
+//! N/2 + `--resume` N/2.
+
+use std::collections::VecDeque;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use burn::module::Module;
+use burn::optim::AdamConfig;
+use burn::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::envs::{EnvSnapshot, EpisodeEnd, StepResult, TrainEnvs};
+use super::ppo::{self, Rollout, UpdateStats};
+use crate::config::Config;
+use crate::policy::features::predictor_for;
+use crate::policy::learned::{Agent, Decision};
+use crate::policy::net::ActorCritic;
+use crate::sim::Outcome;
+use crate::sim::seeds::{mix64, rng_from};
+
+/// Episodes in the moving window behind the logged return and rates.
+const RECENT_EPISODES: usize = 100;
+const ACTION_NOISE_TAG: u64 = 0x6163_7469_6f6e;
+const SHUFFLE_TAG: u64 = 0x7368_7566_666c;
+
+/// Result of one validation run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Validation {
+    pub success_rate: f64,
+    pub collision_rate: f64,
+    pub timeout_rate: f64,
+    pub nav_time_s: Option<f64>,
+}
+
+/// Evaluates a snapshot of the network (provided by the caller, so that training does not
+/// depend on the evaluation module).
+pub type Validator<'a> = dyn FnMut(&ActorCritic) -> Result<Validation> + 'a;
+
+pub struct TrainOptions<'a> {
+    pub progress: bool,
+    pub resume: bool,
+    /// Stop (with a checkpoint) after this many updates in this run.
+    pub max_updates: Option<usize>,
+    pub validate: Option<&'a mut Validator<'a>>,
+}
+
+#[derive(Debug, Clone)]
+pub struct TrainOutcome {
+    pub out_dir: PathBuf,
+    pub updates: usize,
+    pub global_step: u64,
+    pub interrupted: bool,
+    pub last_success_rate: Option<f64>,
+    pub steps_per_s: f64,
+    /// Where this run's wall time went.
+    pub profile: Profile,
+}
+
+/// Wall time of this run by phase (s).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Profile {
+    /// Simulator and sensor of all environments (parallel).
+    pub simulator_s: f64,
+    /// Trajectory predictor calls.
+    pub predictor_s: f64,
+    /// Policy forwards while acting (and bootstrap values).
+    pub acting_s: f64,
+    /// PPO updates (forward, backward, Adam).
+    pub update_s: f64,
+    pub total_s: f64,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct TrainState {
+    /// Updates completed.
+    update: usize,
+    global_step: u64,
+    envs: Vec<EnvSnapshot>,
+    /// `[E, S]` recurrent state before the next step.
+    agent_state: Vec<f32>,
+    /// Per env: false when its next observation starts an episode.
+    keep: Vec<bool>,
+    recent: Vec<EpisodeEnd>,
+    /// Wall time of all previous runs (s).
+    elapsed_s: f64,
+}
+
+/// Files of a training folder.
+pub struct RunPaths {
+    pub config: PathBuf,
+    pub model: PathBuf,
+    pub progress: PathBuf,
+    pub validation: PathBuf,
+    pub checkpoint_model: PathBuf,
+    pub checkpoint_optim: PathBuf,
+    pub checkpoint_state: PathBuf,
+}
+
+impl RunPaths {
+    pub fn new(dir: &Path) -> Self {
+        let ck = dir.join("checkpoint");
+        RunPaths {
+            config: dir.join("config.toml"),
+            model: dir.join("model.bpk"),
+            progress: dir.join("progress.csv"),
+            validation: dir.join("validation.csv"),
+            checkpoint_model: ck.join("model.bpk"),
+            checkpoint_optim: ck.join("optimizer.bpk"),
+            checkpoint_state: ck.join("state.bin"),
+        }
+    }
+}
+
+#[derive(Debug, Serialize, Deserialize)]
+struct ProgressRow {
+    update: usize,
+    global_step: u64,
+    sps: f64,
+    episodic_return: f64,
+    episodic_length: f64,
+    success_rate: f64,
+    collision_rate: f64,
+    timeout_rate: f64,
+    policy_loss: f64,
+    value_loss: f64,
+    entropy: f64,
+    approx_kl: f64,
+    clipfrac: f64,
+    explained_variance: f64,
+    learning_rate: f64,
+    /// Complexity cost of Bayes-by-Backprop layers; 0 for networks without them.
+    kl_bnn: f64,
+}
+
+#[derive(Debug, Serialize)]
+struct ValidationRow {
+    update: usize,
+    global_step: u64,
+    success_rate: f64,
+    collision_rate: f64,
+    timeout_rate: f64,
+    nav_time_s: Option<f64>,
+}
+
+/// A freshly initialised network for the config's policy.
+pub fn new_model(config: &Config, device: &Device) -> ActorCritic {
+    crate::nn::seeded_init(
+        ActorCritic::new(
+            config.policy.kind,
+            &config.policy.net.widths(),
+            config.sim.human_count,
+            device,
+        ),
+        config.train.seed,
+    )
+}
+
+/// Loads weights for `config`'s network, with errors naming the file and what was expected.
+pub fn load_model(config: &Config, path: &Path, device: &Device) -> Result<ActorCritic> {
+    anyhow::ensure!(
+        path.exists(),
+        "policy weights not found at {} (expected a burnpack file written by `bnbrl train`)",
+        path.display()
+    );
+    let w = config.policy.net.widths();
+    new_model(config, device).try_load_file(path).map_err(|e| {
+        anyhow::anyhow!(
+            "policy weights at {} do not fit a `{}` network with {} human slots and widths {:?}: {e}",
+            path.display(),
+            config.policy.kind.name(),
+            config.sim.human_count,
+            w
+        )
+    })
+}
+
+fn save_model(model: &ActorCritic, path: &Path) -> Result<()> {
+    crate::files::ensure_parent_dir(path)?;
+    let tmp = path.with_extension("bpk.tmp");
+    model
+        .clone()
+        .save_file(&tmp)
+        .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", tmp.display()))?;
+    crate::files::rename_into_place(&tmp, path)
+}
+
+fn rates(recent: &VecDeque<EpisodeEnd>) -> (f64, f64, f64, f64, f64) {
+    if recent.is_empty() {
+        return (f64::NAN, f64::NAN, f64::NAN, f64::NAN, f64::NAN);
+    }
+    let n = recent.len() as f64;
+    let count = |o: Outcome| recent.iter().filter(|e| e.outcome == o).count() as f64 / n;
+    (
+        recent.iter().map(|e| e.episode_return).sum::<f64>() / n,
+        recent.iter().map(|e| f64::from(e.steps)).sum::<f64>() / n,
+        count(Outcome::Success),
+        count(Outcome::Collision),
+        count(Outcome::Timeout),
+    )
+}
+
+/// Keeps the rows of `path` whose first column (the update) is at most `update`: rows a
+/// crashed run wrote after its last checkpoint are dropped on resume.
+fn truncate_log(path: &Path, update: usize) -> Result<()> {
+    if !path.exists() {
+        return Ok(());
+    }
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut kept = String::new();
+    for (i, line) in text.lines().enumerate() {
+        let first = line.split(',').next().unwrap_or("");
+        if i == 0 || first.parse::<usize>().is_ok_and(|u| u <= update) {
+            kept.push_str(line);
+            kept.push('\n');
+        }
+    }
+    crate::files::write_atomic(path, kept)
+}
+
+fn append_row<T: Serialize>(path: &Path, row: &T) -> Result<()> {
+    let exists = path.exists();
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+        .with_context(|| format!("cannot open {}", path.display()))?;
+    let mut w = csv::WriterBuilder::new()
+        .has_headers(!exists)
+        .from_writer(file);
+    w.serialize(row)?;
+    w.flush()
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(())
+}
+
+/// Trains `config.policy.kind` with PPO; see the module documentation for the outputs.
+pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
+    anyhow::ensure!(
+        config.policy.kind.is_learned(),
+        "policy.kind = \"{}\" is not a trainable network (choose gst_hh_attn or dsrnn)",
+        config.policy.kind.name()
+    );
+    let t = &config.train;
+    let dir = &t.out_dir;
+    let paths = RunPaths::new(dir);
+    std::fs::create_dir_all(dir.join("checkpoint"))
+        .with_context(|| format!("cannot create {}", dir.display()))?;
+
+    let device = Device::flex().autodiff();
+    device.seed(t.seed);
+    let mut model = new_model(config, &device);
+    let mut optim = AdamConfig::new()
+        .with_epsilon(t.adam_eps as f32)
+        .with_grad_clipping((t.max_grad_norm > 0.0).then_some(
+            burn::grad_clipping::GradientClippingConfig::Norm(t.max_grad_norm as f32),
+        ))
+        .init();
+    let mut envs = TrainEnvs::new(config, predictor_for(config)?)?;
+    let n = envs.len();
+    let mut agent = Agent::new(model.valid(), Device::flex(), n);
+
+    let mut state = if opts.resume {
+        anyhow::ensure!(
+            paths.checkpoint_state.exists(),
+            "--resume: no checkpoint in {} (expected checkpoint/state.bin, model.bpk and \
+             optimizer.bpk written by `bnbrl train`)",
+            dir.display()
+        );
+        let saved = Config::load(&paths.config).with_context(|| {
+            format!(
+                "--resume: {} is not a usable run config",
+                paths.config.display()
+            )
+        })?;
+        anyhow::ensure!(
+            saved.policy == config.policy && saved.train.envs == t.envs && saved.sim == config.sim,
+            "--resume: the configuration differs from the one {} was trained with ({}); resume \
+             with the same config",
+            dir.display(),
+            paths.config.display()
+        );
+        let bytes = std::fs::read(&paths.checkpoint_state)
+            .with_context(|| format!("cannot read {}", paths.checkpoint_state.display()))?;
+        let s: TrainState = postcard::from_bytes(&bytes).with_context(|| {
+            format!(
+                "{} is not a training state of this version",
+                paths.checkpoint_state.display()
+            )
+        })?;
+        model = load_model(config, &paths.checkpoint_model, &device)?;
+        optim = optim.load(&paths.checkpoint_optim).map_err(|e| {
+            anyhow::anyhow!(
+                "cannot load optimizer state {}: {e}",
+                paths.checkpoint_optim.display()
+            )
+        })?;
+        envs.restore(&s.envs)?;
+        anyhow::ensure!(
+            s.agent_state.len() == agent.state().len() && s.keep.len() == n,
+            "{} does not match this network's recurrent state",
+            paths.checkpoint_state.display()
+        );
+        agent.set_state(&s.agent_state);
+        truncate_log(&paths.progress, s.update)?;
+        truncate_log(&paths.validation, s.update)?;
+        s
+    } else {
+        crate::files::write_atomic(&paths.config, config.to_toml())?;
+        for p in [&paths.progress, &paths.validation] {
+            if p.exists() {
+                std::fs::remove_file(p)
+                    .with_context(|| format!("cannot replace {}", p.display()))?;
+            }
+        }
+        envs.reset_all()?;
+        TrainState {
+            update: 0,
+            global_step: 0,
+            envs: Vec::new(),
+            agent_state: agent.state().to_vec(),
+            keep: vec![false; n],
+            recent: Vec::new(),
+            elapsed_s: 0.0,
+        }
+    };
+    let mut recent: VecDeque<EpisodeEnd> = state.recent.drain(..).collect();
+
+    let per_update = t.envs * t.rollout;
+    let total_updates = t.total_steps.div_ceil(per_update);
+    crate::progress::interrupt_requested(); // installs the Ctrl-C handler
+    let bar = crate::progress::bar(
+        opts.progress,
+        (total_updates * per_update) as u64,
+        "{prefix} [{bar:30}] {pos}/{len} steps  {elapsed}<{eta}  {msg}",
+    );
+    bar.set_prefix(format!("training {}", config.policy.kind.name()));
+    bar.set_position(state.global_step);
+
+    let save_checkpoint = |model: &ActorCritic,
+                           optim: &burn::optim::ModuleOptimizer,
+                           state: &TrainState|
+     -> Result<()> {
+        save_model(model, &paths.checkpoint_model)?;
+        let tmp = paths.checkpoint_optim.with_extension("bpk.tmp");
+        optim
+            .save(&tmp)
+            .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", tmp.display()))?;
+        crate::files::rename_into_place(&tmp, &paths.checkpoint_optim)?;
+        crate::files::write_atomic(&paths.checkpoint_state, postcard::to_stdvec(state)?)?;
+        save_model(model, &paths.model)
+    };
+
+    let started = Instant::now();
+    let steps_at_start = state.global_step;
+    let mut rollout = Rollout::new(n);
+    let mut decision = Decision::default();
+    let mut step = StepResult::default();
+    let mut keep = state.keep.clone();
+    let mut done_here = 0usize;
+    let mut last_sr = None;
+    let mut interrupted = false;
+    let mut profile = Profile::default();
+    while state.update < total_updates {
+        if crate::progress::interrupt_requested() {
+            interrupted = true;
+            break;
+        }
+        if opts.max_updates.is_some_and(|m| done_here >= m) {
+            break;
+        }
+        let update = state.update;
+        agent.model = model.valid();
+        agent.refresh_log_std();
+        rollout.clear(agent.state());
+        let mut noise = rng_from(mix64(t.seed ^ ACTION_NOISE_TAG), update as u64);
+        for _ in 0..t.rollout {
+            rollout.obs.push(envs.obs.clone());
+            rollout.keep.extend_from_slice(&keep);
+            let acting = Instant::now();
+            agent.act(&envs.obs, &keep, Some(&mut noise), &mut decision);
+            profile.acting_s += acting.elapsed().as_secs_f64();
+            envs.step(&decision.actions, &mut step)?;
+            if step.timeouts.iter().any(|&x| x) {
+                // Timeouts are not terminal states: bootstrap from the last observation.
+                let acting = Instant::now();
+                let v = agent.values(&envs.final_obs, &vec![true; n]);
+                profile.acting_s += acting.elapsed().as_secs_f64();
+                for ((r, &timeout), value) in step.rewards.iter_mut().zip(&step.timeouts).zip(v) {
+                    if timeout {
+                        *r += (t.gamma * f64::from(value)) as f32;
+                    }
+                }
+            }
+            rollout.actions.extend_from_slice(&decision.actions);
+            rollout.log_probs.extend_from_slice(&decision.log_probs);
+            rollout.values.extend_from_slice(&decision.values);
+            rollout.rewards.extend_from_slice(&step.rewards);
+            rollout.dones.extend_from_slice(&step.dones);
+            rollout.steps += 1;
+            for (k, d) in keep.iter_mut().zip(&step.dones) {
+                *k = !d;
+            }
+            for end in &step.ended {
+                if recent.len() == RECENT_EPISODES {
+                    recent.pop_front();
+                }
+                recent.push_back(*end);
+            }
+        }
+        rollout.last_values = agent.values(&envs.obs, &keep);
+        let lr = if t.lr_anneal {
+            t.lr * (1.0 - update as f64 / total_updates as f64)
+        } else {
+            t.lr
+        };
+        let mut shuffle = rng_from(mix64(t.seed ^ SHUFFLE_TAG), update as u64);
+        let updating = Instant::now();
+        let (next, stats): (ActorCritic, UpdateStats) =
+            ppo::update(model, &mut optim, &rollout, t, lr, &mut shuffle, &device).with_context(
+                || {
+                    format!(
+                        "update {update}: the last good checkpoint is in {}",
+                        dir.join("checkpoint").display()
+                    )
+                },
+            )?;
+        model = next;
+        profile.update_s += updating.elapsed().as_secs_f64();
+        state.update += 1;
+        state.global_step += per_update as u64;
+        done_here += 1;
+        let elapsed = started.elapsed().as_secs_f64();
+        let sps = (state.global_step - steps_at_start) as f64 / elapsed.max(1e-9);
+        let (ret, len, sr, cr, tr) = rates(&recent);
+        append_row(
+            &paths.progress,
+            &ProgressRow {
+                update: state.update,
+                global_step: state.global_step,
+                sps,
+                episodic_return: ret,
+                episodic_length: len,
+                success_rate: sr,
+                collision_rate: cr,
+                timeout_rate: tr,
+                policy_loss: stats.policy_loss,
+                value_loss: stats.value_loss,
+                entropy: stats.entropy,
+                approx_kl: stats.approx_kl,
+                clipfrac: stats.clipfrac,
+                explained_variance: stats.explained_variance,
+                learning_rate: lr,
+                kl_bnn: 0.0,
+            },
+        )?;
+        bar.set_position(state.global_step);
+        bar.set_message(format!(
+            "SR {:.0}%  return {:.2}  {:.0} steps/s",
+            100.0 * sr,
+            ret,
+            sps
+        ));
+        last_sr = Some(sr);
+        if t.eval_every > 0
+            && state.update.is_multiple_of(t.eval_every)
+            && let Some(validate) = opts.validate.as_deref_mut()
+        {
+            let v = validate(&model.valid())?;
+            append_row(
+                &paths.validation,
+                &ValidationRow {
+                    update: state.update,
+                    global_step: state.global_step,
+                    success_rate: v.success_rate,
+                    collision_rate: v.collision_rate,
+                    timeout_rate: v.timeout_rate,
+                    nav_time_s: v.nav_time_s,
+                },
+            )?;
+            bar.println(format!(
+                "update {}: validation SR {:.1} %, CR {:.1} %, TR {:.1} %",
+                state.update,
+                100.0 * v.success_rate,
+                100.0 * v.collision_rate,
+                100.0 * v.timeout_rate
+            ));
+        }
+        if state.update.is_multiple_of(t.checkpoint_every) || state.update == total_updates {
+            state.envs = envs.snapshots();
+            state.agent_state = agent.state().to_vec();
+            state.keep = keep.clone();
+            state.recent = recent.iter().copied().collect();
+            save_checkpoint(&model, &optim, &state)?;
+        }
+    }
+    // Whatever stopped the loop, the folder ends with a checkpoint of the last update.
+    state.envs = envs.snapshots();
+    state.agent_state = agent.state().to_vec();
+    state.keep = keep;
+    state.recent = recent.iter().copied().collect();
+    state.elapsed_s += started.elapsed().as_secs_f64();
+    save_checkpoint(&model, &optim, &state)?;
+    bar.finish_and_clear();
+    let elapsed = started.elapsed().as_secs_f64();
+    profile.simulator_s = envs.sim_seconds;
+    profile.predictor_s = envs.predictor_seconds;
+    profile.total_s = elapsed;
+    Ok(TrainOutcome {
+        profile,
+        out_dir: dir.clone(),
+        updates: state.update,
+        global_step: state.global_step,
+        interrupted,
+        last_success_rate: last_sr,
+        steps_per_s: (state.global_step - steps_at_start) as f64 / elapsed.max(1e-9),
+    })
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::config::{PolicyKind, PredictorKind};
+
+    pub(crate) fn tiny_config(out: &Path, kind: PolicyKind) -> Config {
+        let mut c = Config::default();
+        c.sim.human_count = 3;
+        c.policy.kind = kind;
+        let n = &mut c.policy.net;
+        (n.human_hidden, n.human_embed, n.heads, n.rh_attn_dim) =
+            (Some(8), Some(8), Some(2), Some(8));
+        (n.robot_embed, n.gru_dim, n.head_hidden, n.edge_dim) =
+            (Some(8), Some(8), Some(8), Some(8));
+        c.predictor.kind = PredictorKind::ConstVel;
+        c.train.envs = 4;
+        c.train.rollout = 6;
+        c.train.minibatches = 2;
+        c.train.epochs = 2;
+        c.train.lr = 1e-3;
+        c.train.total_steps = 4 * 6 * 4;
+        c.train.threads = 2;
+        c.train.checkpoint_every = 1;
+        c.train.out_dir = out.to_path_buf();
+        c
+    }
+
+    /// Outputs of a saved network on a fixed observation sequence (bit-exact comparison).
+    fn fingerprint(config: &Config, path: &Path) -> Vec<f32> {
+        use crate::policy::features::Observations;
+        use crate::policy::net::SeqInput;
+        let device = Device::flex();
+        let model = load_model(config, path, &device).unwrap();
+        let mut steps = Vec::new();
+        for t in 0..3 {
+            let mut o = Observations::new(2, config.sim.human_count);
+            for (i, v) in o.robot.iter_mut().enumerate() {
+                *v = ((i + 7 * t) as f32 * 0.7).sin();
+            }
+            for (i, v) in o.human.iter_mut().enumerate() {
+                *v = ((i + t) as f32 * 0.3).cos();
+            }
+            o.mask.fill(1.0);
+            o.id_seen.fill(1.0);
+            o.id_seen_before.fill(1.0);
+            steps.push(o);
+        }
+        let refs: Vec<&Observations> = steps.iter().collect();
+        let input = SeqInput::from_observations(&refs, &[true; 6], &device);
+        let out = model.forward(&input, Tensor::zeros([2, model.state_dim()], &device));
+        let mut v = out.mean.into_data().try_to_vec::<f32>().unwrap();
+        v.extend(out.value.into_data().try_to_vec::<f32>().unwrap());
+        v.extend(model.log_std.val().into_data().try_to_vec::<f32>().unwrap());
+        v
+    }
+
+    fn opts(resume: bool, max_updates: Option<usize>) -> TrainOptions<'static> {
+        TrainOptions {
+            progress: false,
+            resume,
+            max_updates,
+            validate: None,
+        }
+    }
+
+    #[test]
+    fn resumed_training_equals_an_uninterrupted_run() {
+        for kind in [PolicyKind::GstHhAttn, PolicyKind::Dsrnn] {
+            let dir = tempfile::tempdir().unwrap();
+            let whole = tiny_config(&dir.path().join("whole"), kind);
+            let out = train(&whole, opts(false, None)).unwrap();
+            assert_eq!(out.updates, 4);
+
+            let split = tiny_config(&dir.path().join("split"), kind);
+            assert_eq!(train(&split, opts(false, Some(2))).unwrap().updates, 2);
+            assert_eq!(train(&split, opts(true, None)).unwrap().updates, 4);
+            // Burnpack files carry random parameter ids: compare what the weights compute.
+            let a = fingerprint(&whole, &dir.path().join("whole/model.bpk"));
+            let b = fingerprint(&split, &dir.path().join("split/model.bpk"));
+            assert_eq!(a, b, "{kind:?}: resumed weights differ");
+            let fresh = fingerprint(&whole, &dir.path().join("whole/checkpoint/model.bpk"));
+            assert_eq!(a, fresh);
+            let rows = |p: &str| std::fs::read_to_string(dir.path().join(p)).unwrap();
+            let strip_sps = |text: String| -> Vec<String> {
+                text.lines()
+                    .map(|l| {
+                        let mut f: Vec<&str> = l.split(',').collect();
+                        f[2] = "";
+                        f.join(",")
+                    })
+                    .collect()
+            };
+            assert_eq!(
+                strip_sps(rows("whole/progress.csv")),
+                strip_sps(rows("split/progress.csv")),
+                "{kind:?}: the logs differ beyond the speed column"
+            );
+        }
+    }
+
+    #[test]
+    fn the_orca_policy_cannot_be_trained_and_a_changed_config_cannot_resume() {
+        let dir = tempfile::tempdir().unwrap();
+        let c = tiny_config(dir.path(), PolicyKind::Orca);
+        let err = train(&c, opts(false, None)).unwrap_err().to_string();
+        assert!(err.contains("orca"), "{err}");
+        let c = tiny_config(dir.path(), PolicyKind::Dsrnn);
+        train(&c, opts(false, Some(1))).unwrap();
+        let mut other = c.clone();
+        other.policy.net.gru_dim = Some(16);
+        let err = train(&other, opts(true, None)).unwrap_err().to_string();
+        assert!(err.contains("differs"), "{err}");
+    }
+}
