@@ -5,6 +5,10 @@
 
 use std::hint::black_box;
 
+/// The allocator the binary uses (see src/main.rs).
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 use bnbrl::config::{Config, Scenario};
 use bnbrl::eval::runner::EpisodeRunner;
 use bnbrl::sim::Vec2;

@@ -4,6 +4,10 @@
 
 use std::hint::black_box;
 
+/// The allocator the binary uses (see src/main.rs).
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 use bnbrl::config::{Config, GstConfig};
 use bnbrl::predict::const_vel::ConstantVelocity;
 use bnbrl::predict::gst::{GstPredictor, cpu_device};

@@ -253,6 +253,8 @@ pub struct NetConfig {
     /// DS-RNN spatial-edge GRU width per human (paper 256).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub edge_dim: Option<usize>,
+    /// Initial log standard deviation of the Gaussian policy (SPEC: 0, i.e. σ = 1 m/s).
+    pub log_std_init: f64,
 }
 
 impl Default for NetConfig {
@@ -267,6 +269,7 @@ impl Default for NetConfig {
             gru_dim: None,
             head_hidden: None,
             edge_dim: None,
+            log_std_init: 0.0,
         }
     }
 }
@@ -363,6 +366,16 @@ impl Default for RewardConfig {
     }
 }
 
+/// Where the networks' training runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ComputeDevice {
+    /// burn's flex backend on the CPU (every build).
+    Cpu,
+    /// burn's CUDA backend, GPU 0 (builds with `--features cuda` only).
+    Cuda,
+}
+
 /// Recurrent PPO (SPEC §7). Defaults are the reference's settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -412,6 +425,8 @@ pub struct TrainConfig {
     /// Threads stepping the environments; 0 uses every core.
     #[serde(deserialize_with = "whole_number")]
     pub threads: usize,
+    /// Device of the PPO updates (acting and the predictor stay on the CPU).
+    pub device: ComputeDevice,
 }
 
 impl Default for TrainConfig {
@@ -439,6 +454,7 @@ impl Default for TrainConfig {
             eval_every: 0,
             eval_episodes: 100,
             threads: 0,
+            device: ComputeDevice::Cpu,
         }
     }
 }
@@ -969,6 +985,12 @@ impl Config {
             c.count(key, v, 1, 8192);
         }
         c.count("policy.net.heads", w.heads, 1, 64);
+        c.closed(
+            "policy.net.log_std_init",
+            self.policy.net.log_std_init,
+            -10.0,
+            5.0,
+        );
         if !w.human_embed.is_multiple_of(w.heads.max(1)) {
             c.fail(
                 "policy.net.heads",

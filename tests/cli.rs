@@ -425,7 +425,12 @@ fn train_then_evaluate_the_checkpoint_through_the_binary() {
         assert!(out.status.success(), "{kind}: {}", stderr(&out));
         assert!(stdout(&out).contains("4 updates"), "{}", stdout(&out));
         let run = dir.path().join(kind);
-        for f in ["model.bpk", "config.toml", "checkpoint/state.bin"] {
+        for f in [
+            "model.bpk",
+            "config.toml",
+            "checkpoint/state.bin",
+            "learning_curve.svg",
+        ] {
             assert!(run.join(f).exists(), "{kind}: no {f}");
         }
         let progress = csv_rows(&run.join("progress.csv"));

@@ -252,6 +252,20 @@ pub fn gaussian_log_prob_f32(mean: &[f32], log_std: &[f32], action: &[f32]) -> f
         .sum()
 }
 
+/// The burn device for `kind`, or an error saying how to get it.
+pub fn compute_device(kind: crate::config::ComputeDevice) -> anyhow::Result<Device> {
+    match kind {
+        crate::config::ComputeDevice::Cpu => Ok(Device::flex()),
+        #[cfg(feature = "cuda")]
+        crate::config::ComputeDevice::Cuda => Ok(Device::cuda(0)),
+        #[cfg(not(feature = "cuda"))]
+        crate::config::ComputeDevice::Cuda => anyhow::bail!(
+            "train.device = \"cuda\" needs a build with CUDA support: \
+             cargo build --release --features cuda"
+        ),
+    }
+}
+
 /// Re-initialises every linear layer of `module` from a generator seeded with `seed`: weights
 /// `[fan_in, fan_out]` and biases uniform in ±1/√fan_in (burn's default Linear
 /// initialisation). Other parameters (such as a log-std initialised to 0) keep their values.

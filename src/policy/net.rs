@@ -37,12 +37,14 @@ pub struct SeqInput {
     pub mask: Tensor<2>,
     /// `[T·B, H, 2]`.
     pub id_position: Tensor<3>,
-    /// `[T·B, H]`.
-    pub id_seen: Tensor<2>,
-    /// `[T·B, H]`.
-    pub id_seen_before: Tensor<2>,
-    /// `[T, B]`: 0 where an episode starts at that step (the recurrent state is reset).
-    pub keep: Tensor<2>,
+    /// Per step `[B, 1]`: 0 where an episode starts at that step (the recurrent state is
+    /// reset). Uploaded per step, so the recurrent loop slices nothing.
+    pub keep: Vec<Tensor<2>>,
+    /// DS-RNN per step `[B·H, 1]`: the episode goes on and the same person was detected at the
+    /// previous step too (the spatial edge state carries over).
+    pub keep_edge: Vec<Tensor<2>>,
+    /// DS-RNN per step `[B, H]`: detected now.
+    pub seen: Vec<Tensor<2>>,
 }
 
 impl SeqInput {
@@ -68,13 +70,28 @@ impl SeqInput {
             human: tensor(cat(&|o| &o.human), [t * b, h, HUMAN_FEATURES], device),
             mask: tensor(cat(&|o| &o.mask), [t * b, h], device),
             id_position: tensor(cat(&|o| &o.id_position), [t * b, h, 2], device),
-            id_seen: tensor(cat(&|o| &o.id_seen), [t * b, h], device),
-            id_seen_before: tensor(cat(&|o| &o.id_seen_before), [t * b, h], device),
-            keep: tensor(
-                keep.iter().map(|&k| f32::from(u8::from(k))).collect(),
-                [t, b],
-                device,
-            ),
+            keep: (0..t)
+                .map(|s| {
+                    let k = keep[s * b..(s + 1) * b].iter();
+                    tensor(k.map(|&k| f32::from(u8::from(k))).collect(), [b, 1], device)
+                })
+                .collect(),
+            keep_edge: (0..t)
+                .map(|s| {
+                    let o = steps[s];
+                    let v = (0..b * h)
+                        .map(|i| {
+                            let k = keep[s * b + i / h];
+                            if k { o.id_seen_before[i] } else { 0.0 }
+                        })
+                        .collect();
+                    tensor(v, [b * h, 1], device)
+                })
+                .collect(),
+            seen: steps
+                .iter()
+                .map(|o| tensor(o.id_seen.clone(), [b, h], device))
+                .collect(),
         }
     }
 }
@@ -124,7 +141,13 @@ pub struct ActorCritic {
 impl ActorCritic {
     /// A freshly initialised network for `kind` with `humans` slots (weights from the
     /// device's seeded generator).
-    pub fn new(kind: PolicyKind, w: &NetWidths, human_count: usize, device: &Device) -> Self {
+    pub fn new(
+        kind: PolicyKind,
+        w: &NetWidths,
+        log_std_init: f64,
+        human_count: usize,
+        device: &Device,
+    ) -> Self {
         let humans = super::features::slots(human_count);
         let (hh_attn, dsrnn, core_dim, state_dim) = match kind {
             PolicyKind::GstHhAttn => {
@@ -191,7 +214,7 @@ impl ActorCritic {
                 device,
             ),
             critic: Mlp::new(&[core_dim, hid, hid, 1], Activation::Tanh, false, device),
-            log_std: Param::from_tensor(Tensor::zeros([ACTION_DIM], device)),
+            log_std: Param::from_tensor(Tensor::zeros([ACTION_DIM], device) + log_std_init),
             state_dim,
         }
     }
@@ -216,21 +239,19 @@ impl ActorCritic {
     }
 }
 
-/// Runs a GRU over T steps of inputs `[T·B, in]` from state `[B, d]` with reset flags
-/// `keep [T, B]`; returns all states `[T·B, d]` and the last one.
+/// Runs a GRU over T steps of inputs `[T·B, in]` from state `[B, d]` with per-step reset
+/// flags `keep[t]` `[B, 1]`; returns all states `[T·B, d]` and the last one.
 fn unroll(
     gru: &GruCell,
     x: Tensor<2>,
     mut h: Tensor<2>,
-    keep: &Tensor<2>,
-    t: usize,
+    keep: &[Tensor<2>],
     b: usize,
 ) -> (Tensor<2>, Tensor<2>) {
     let gi = gru.project_input(x);
-    let mut outs = Vec::with_capacity(t);
-    for s in 0..t {
-        let k = keep.clone().narrow(0, s, 1).reshape([b, 1]);
-        h = gru.step_projected(gi.clone().narrow(0, s * b, b), h * k);
+    let mut outs = Vec::with_capacity(keep.len());
+    for (s, k) in keep.iter().enumerate() {
+        h = gru.step_projected(gi.clone().narrow(0, s * b, b), h * k.clone());
         outs.push(h.clone());
     }
     (Tensor::cat(outs, 0), h)
@@ -238,7 +259,7 @@ fn unroll(
 
 impl HhAttnNet {
     fn forward(&self, input: &SeqInput, state: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
-        let (t, b) = (input.steps, input.envs);
+        let b = input.envs;
         let robot = self.robot_embed.forward(input.robot.clone()); // [TB, R]
         let humans = self.human_embed.forward(input.human.clone()); // [TB, H, E]
         let mixed = self
@@ -248,7 +269,7 @@ impl HhAttnNet {
             self.rh_attention
                 .forward(robot.clone(), mixed.clone(), mixed, input.mask.clone());
         let x = Tensor::cat(vec![v_rh, robot], 1);
-        unroll(&self.gru, x, state, &input.keep, t, b)
+        unroll(&self.gru, x, state, &input.keep, b)
     }
 }
 
@@ -265,30 +286,39 @@ impl DsrnnNet {
         let mut spatial = state.clone().narrow(1, 0, h * e).reshape([b * h, e]);
         let mut temporal = state.clone().narrow(1, h * e, e);
         let mut node = state.narrow(1, h * e + e, g);
+        // Input projections of every step at once; the loop only does the recurrences.
+        let robot_rows = robot;
+        let spatial_gi = self
+            .spatial_gru
+            .project_input(spatial_in.reshape([t * b * h, e]));
+        let temporal_gi = self.temporal_gru.project_input(temporal_in);
         let mut outs = Vec::with_capacity(t);
         for s in 0..t {
-            let rows = |x: Tensor<2>| x.narrow(0, s * b, b);
-            let keep = input.keep.clone().narrow(0, s, 1).reshape([b]);
-            // A human's edge state continues only while the same person stays detected.
-            let keep_edge = rows(input.id_seen_before.clone()) * keep.clone().reshape([b, 1]);
-            let x_sp = spatial_in.clone().narrow(0, s * b, b).reshape([b * h, e]);
-            spatial =
-                self.spatial_gru
-                    .forward_with_reset(x_sp, spatial, keep_edge.reshape([b * h]));
-            temporal = self.temporal_gru.forward_with_reset(
-                rows(temporal_in.clone()),
-                temporal,
-                keep.clone(),
+            let keep = &input.keep[s];
+            spatial = self.spatial_gru.step_projected(
+                spatial_gi.clone().narrow(0, s * b * h, b * h),
+                spatial * input.keep_edge[s].clone(),
+            );
+            temporal = self.temporal_gru.step_projected(
+                temporal_gi.clone().narrow(0, s * b, b),
+                temporal * keep.clone(),
             );
             let sp = spatial.clone().reshape([b, h, e]);
             let (attended, _) = self.edge_attention.forward(
                 temporal.clone(),
                 sp.clone(),
                 sp,
-                rows(input.id_seen.clone()),
+                input.seen[s].clone(),
             );
-            let x = Tensor::cat(vec![rows(robot.clone()), attended, temporal.clone()], 1);
-            node = self.node_gru.forward_with_reset(x, node, keep);
+            let x = Tensor::cat(
+                vec![
+                    robot_rows.clone().narrow(0, s * b, b),
+                    attended,
+                    temporal.clone(),
+                ],
+                1,
+            );
+            node = self.node_gru.forward(x, node * keep.clone());
             outs.push(node.clone());
         }
         let last = Tensor::cat(vec![spatial.reshape([b, h * e]), temporal, node], 1);
@@ -343,7 +373,7 @@ mod tests {
         device.seed(3);
         let w = NetConfig::default().widths();
         for kind in [PolicyKind::GstHhAttn, PolicyKind::Dsrnn] {
-            let model = ActorCritic::new(kind, &w, 4, &device);
+            let model = ActorCritic::new(kind, &w, 0.0, 4, &device);
             let mut a = obs(2, 4, 0.0);
             a.mask[3] = 0.0;
             a.id_seen[3] = 0.0;
@@ -373,7 +403,7 @@ mod tests {
         device.seed(5);
         let w = NetConfig::default().widths();
         for kind in [PolicyKind::GstHhAttn, PolicyKind::Dsrnn] {
-            let model = ActorCritic::new(kind, &w, 3, &device);
+            let model = ActorCritic::new(kind, &w, 0.0, 3, &device);
             let steps = [obs(2, 3, 0.0), obs(2, 3, 1.0), obs(2, 3, 2.0)];
             // Env 1 starts a new episode at step 2.
             let keep = [true, true, true, true, true, false];
@@ -416,6 +446,7 @@ mod tests {
         let n = parameter_count(&ActorCritic::new(
             PolicyKind::GstHhAttn,
             &cfg.widths(),
+            0.0,
             20,
             &device,
         ));

@@ -6,6 +6,7 @@
 //! - `model.bpk` — the latest weights;
 //! - `progress.csv` — one row per update (SPEC §7 columns, CleanRL's names);
 //! - `validation.csv` — periodic evaluations on validation seeds (mean action);
+//! - `learning_curve.svg` — both logs drawn, rewritten at every checkpoint;
 //! - `checkpoint/` — weights, Adam state and the training state (environment snapshots,
 //!   recurrent states, counters), each written to a temporary file and renamed.
 //!
@@ -106,6 +107,7 @@ pub struct RunPaths {
     pub model: PathBuf,
     pub progress: PathBuf,
     pub validation: PathBuf,
+    pub curve: PathBuf,
     pub checkpoint_model: PathBuf,
     pub checkpoint_optim: PathBuf,
     pub checkpoint_state: PathBuf,
@@ -119,6 +121,7 @@ impl RunPaths {
             model: dir.join("model.bpk"),
             progress: dir.join("progress.csv"),
             validation: dir.join("validation.csv"),
+            curve: dir.join("learning_curve.svg"),
             checkpoint_model: ck.join("model.bpk"),
             checkpoint_optim: ck.join("optimizer.bpk"),
             checkpoint_state: ck.join("state.bin"),
@@ -163,6 +166,7 @@ pub fn new_model(config: &Config, device: &Device) -> ActorCritic {
         ActorCritic::new(
             config.policy.kind,
             &config.policy.net.widths(),
+            config.policy.net.log_std_init,
             config.sim.human_count,
             device,
         ),
@@ -262,7 +266,7 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
     std::fs::create_dir_all(dir.join("checkpoint"))
         .with_context(|| format!("cannot create {}", dir.display()))?;
 
-    let device = Device::flex().autodiff();
+    let device = crate::nn::compute_device(t.device)?.autodiff();
     device.seed(t.seed);
     let mut model = new_model(config, &device);
     let mut optim = AdamConfig::new()
@@ -273,7 +277,17 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
         .init();
     let mut envs = TrainEnvs::new(config, predictor_for(config)?)?;
     let n = envs.len();
-    let mut agent = Agent::new(model.valid(), Device::flex(), n);
+    // Acting (16 samples per call) and validation run on the CPU whatever trains the network.
+    let cpu = Device::flex();
+    let on_cpu = t.device == crate::config::ComputeDevice::Cpu;
+    let for_acting = |m: &ActorCritic| {
+        if on_cpu {
+            m.valid()
+        } else {
+            m.valid().to_device(&cpu)
+        }
+    };
+    let mut agent = Agent::new(for_acting(&model), cpu.clone(), n);
 
     let mut state = if opts.resume {
         anyhow::ensure!(
@@ -352,6 +366,12 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
     bar.set_prefix(format!("training {}", config.policy.kind.name()));
     bar.set_position(state.global_step);
 
+    let curve_title = format!(
+        "{} (FoV {}°, {} humans): learning curve",
+        config.policy.kind.name(),
+        config.sensor.fov_deg,
+        config.sim.human_count
+    );
     let save_checkpoint = |model: &ActorCritic,
                            optim: &burn::optim::ModuleOptimizer,
                            state: &TrainState|
@@ -363,7 +383,11 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
             .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", tmp.display()))?;
         crate::files::rename_into_place(&tmp, &paths.checkpoint_optim)?;
         crate::files::write_atomic(&paths.checkpoint_state, postcard::to_stdvec(state)?)?;
-        save_model(model, &paths.model)
+        save_model(model, &paths.model)?;
+        if state.update > 0 {
+            super::curve::write_learning_curve(dir, &paths.curve, &curve_title)?;
+        }
+        Ok(())
     };
 
     let started = Instant::now();
@@ -385,7 +409,7 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
             break;
         }
         let update = state.update;
-        agent.model = model.valid();
+        agent.model = for_acting(&model);
         agent.refresh_log_std();
         rollout.clear(agent.state());
         let mut noise = rng_from(mix64(t.seed ^ ACTION_NOISE_TAG), update as u64);
@@ -481,7 +505,7 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
             && state.update.is_multiple_of(t.eval_every)
             && let Some(validate) = opts.validate.as_deref_mut()
         {
-            let v = validate(&model.valid())?;
+            let v = validate(&for_acting(&model))?;
             append_row(
                 &paths.validation,
                 &ValidationRow {

@@ -1,0 +1,119 @@
+//! The learning stack's costs: one batched policy step for 16 environments, one PPO update
+//! (5 epochs × 2 minibatches of 8 whole 30-step sequences), and end-to-end training
+//! throughput of `gst_hh_attn` (compact) with the shipped GST predictor, simulator included.
+//!
+//! Run: `cargo bench --bench training` (from the repository root: it loads models/gst).
+
+use std::hint::black_box;
+
+/// The allocator the binary uses (see src/main.rs).
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+use std::time::Duration;
+
+use bnbrl::config::{Config, PolicyKind, PredictorKind};
+use bnbrl::policy::learned::{Agent, Decision};
+use bnbrl::rl::envs::{StepResult, TrainEnvs};
+use bnbrl::rl::ppo::{self, Rollout};
+use bnbrl::rl::train::{TrainOptions, new_model, train};
+use bnbrl::sim::seeds::rng_from;
+use burn::optim::AdamConfig;
+use burn::prelude::*;
+use criterion::{BatchSize, Criterion, criterion_group, criterion_main};
+
+fn config(kind: PolicyKind) -> Config {
+    let mut c = Config::default();
+    c.policy.kind = kind;
+    c.predictor.kind = PredictorKind::ConstVel;
+    c
+}
+
+/// One rollout of 30 steps of 16 environments with a fresh network.
+fn rollout(c: &Config) -> Rollout {
+    let device = Device::flex();
+    let mut envs = TrainEnvs::new(c, Some(bnbrl::predict::build(&c.predictor).unwrap())).unwrap();
+    envs.reset_all().unwrap();
+    let n = envs.len();
+    let mut agent = Agent::new(new_model(c, &device), device, n);
+    let mut r = Rollout::new(n);
+    r.clear(agent.state());
+    let mut rng = rng_from(1, 2);
+    let (mut d, mut s) = (Decision::default(), StepResult::default());
+    let mut keep = vec![false; n];
+    for _ in 0..c.train.rollout {
+        r.obs.push(envs.obs.clone());
+        r.keep.extend_from_slice(&keep);
+        agent.act(&envs.obs, &keep, Some(&mut rng), &mut d);
+        envs.step(&d.actions, &mut s).unwrap();
+        r.actions.extend_from_slice(&d.actions);
+        r.log_probs.extend_from_slice(&d.log_probs);
+        r.values.extend_from_slice(&d.values);
+        r.rewards.extend_from_slice(&s.rewards);
+        r.dones.extend_from_slice(&s.dones);
+        r.steps += 1;
+        keep = s.dones.iter().map(|d| !d).collect();
+    }
+    r.last_values = agent.values(&envs.obs, &keep);
+    r
+}
+
+fn learning(c: &mut Criterion) {
+    for kind in [PolicyKind::GstHhAttn, PolicyKind::Dsrnn] {
+        let cfg = config(kind);
+        let r = rollout(&cfg);
+        let device = Device::flex();
+        let mut agent = Agent::new(new_model(&cfg, &device), device, 16);
+        let mut d = Decision::default();
+        let keep = vec![true; 16];
+        c.bench_function(&format!("policy/{}/act_16_envs", kind.name()), |b| {
+            b.iter(|| agent.act(black_box(&r.obs[10]), &keep, None, &mut d))
+        });
+        let ad = Device::flex().autodiff();
+        let mut group = c.benchmark_group("ppo");
+        group.sample_size(10);
+        group.bench_function(format!("{}/update_480_steps", kind.name()), |b| {
+            b.iter_batched(
+                || {
+                    (
+                        new_model(&cfg, &ad),
+                        AdamConfig::new().init(),
+                        rng_from(3, 4),
+                    )
+                },
+                |(model, mut optim, mut shuffle)| {
+                    ppo::update(model, &mut optim, &r, &cfg.train, 3e-4, &mut shuffle, &ad).unwrap()
+                },
+                BatchSize::PerIteration,
+            )
+        });
+        group.finish();
+    }
+    // End to end, as `bnbrl train --config configs/gst_hh_attn.toml` runs it (FoV 270°).
+    let mut group = c.benchmark_group("train");
+    group
+        .sample_size(10)
+        .measurement_time(Duration::from_secs(20));
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = Config::load(std::path::Path::new("configs/gst_hh_attn.toml")).unwrap();
+    cfg.train.out_dir = dir.path().to_path_buf();
+    cfg.train.total_steps = cfg.train.envs * cfg.train.rollout;
+    cfg.train.eval_every = 0;
+    group.bench_function("gst_hh_attn/one_update_480_env_steps_with_gst", |b| {
+        b.iter(|| {
+            train(
+                &cfg,
+                TrainOptions {
+                    progress: false,
+                    resume: false,
+                    max_updates: None,
+                    validate: None,
+                },
+            )
+            .unwrap()
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(benches, learning);
+criterion_main!(benches);

@@ -1,0 +1,138 @@
+//! The learning curve of a training folder as an SVG: success, collision and timeout rates of
+//! the recent training episodes (stochastic actions) against environment steps, and the
+//! validation success rate (mean action, validation seeds) where it was measured.
+
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use plotters::prelude::*;
+use serde::Deserialize;
+
+#[derive(Debug, Deserialize)]
+struct ProgressPoint {
+    global_step: f64,
+    success_rate: f64,
+    collision_rate: f64,
+    timeout_rate: f64,
+}
+
+#[derive(Debug, Deserialize)]
+struct ValidationPoint {
+    global_step: f64,
+    success_rate: f64,
+}
+
+fn read<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<Vec<T>> {
+    if !path.exists() {
+        return Ok(Vec::new());
+    }
+    let mut r =
+        csv::Reader::from_path(path).with_context(|| format!("cannot read {}", path.display()))?;
+    r.deserialize()
+        .map(|row| row.with_context(|| format!("{} has a malformed row", path.display())))
+        .collect()
+}
+
+/// Draws `progress.csv` (and `validation.csv` when present) of `dir` into `out`.
+pub fn write_learning_curve(dir: &Path, out: &Path, title: &str) -> Result<()> {
+    let progress: Vec<ProgressPoint> = read(&dir.join("progress.csv"))?;
+    let validation: Vec<ValidationPoint> = read(&dir.join("validation.csv"))?;
+    anyhow::ensure!(
+        !progress.is_empty(),
+        "{} has no progress rows to plot",
+        dir.display()
+    );
+    let max_step = progress
+        .iter()
+        .map(|p| p.global_step)
+        .fold(1.0f64, f64::max);
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (900, 520)).into_drawing_area();
+        let err = |e: DrawingAreaErrorKind<std::io::Error>| anyhow::anyhow!("drawing: {e}");
+        root.fill(&WHITE).map_err(err)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 18))
+            .margin(14)
+            .x_label_area_size(40)
+            .y_label_area_size(50)
+            .build_cartesian_2d(0.0..max_step, 0.0..1.0)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .x_desc("environment steps")
+            .y_desc("rate (last 100 training episodes)")
+            .x_label_formatter(&|x| format!("{:.2e}", x))
+            .draw()
+            .map_err(err)?;
+        let finite = |v: f64| v.is_finite();
+        type Column = fn(&ProgressPoint) -> f64;
+        let series: [(&str, RGBColor, Column); 3] = [
+            ("success", RGBColor(0, 130, 60), |p| p.success_rate),
+            ("collision", RGBColor(200, 30, 30), |p| p.collision_rate),
+            ("timeout", RGBColor(120, 120, 120), |p| p.timeout_rate),
+        ];
+        for (label, color, f) in series {
+            chart
+                .draw_series(LineSeries::new(
+                    progress
+                        .iter()
+                        .filter(|p| finite(f(p)))
+                        .map(|p| (p.global_step, f(p))),
+                    color.stroke_width(2),
+                ))
+                .map_err(err)?
+                .label(label)
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color));
+        }
+        if !validation.is_empty() {
+            let blue = RGBColor(30, 80, 200);
+            chart
+                .draw_series(
+                    validation
+                        .iter()
+                        .map(|v| Circle::new((v.global_step, v.success_rate), 4, blue.filled())),
+                )
+                .map_err(err)?
+                .label("validation success (mean action)")
+                .legend(move |(x, y)| Circle::new((x + 9, y), 4, blue.filled()));
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .position(SeriesLabelPosition::UpperLeft)
+            .draw()
+            .map_err(err)?;
+        root.present().map_err(err)?;
+    }
+    crate::files::write_atomic(out, svg)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn curve_draws_every_series_and_rejects_an_empty_log() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("curve.svg");
+        assert!(write_learning_curve(dir.path(), &out, "t").is_err());
+        std::fs::write(
+            dir.path().join("progress.csv"),
+            "update,global_step,success_rate,collision_rate,timeout_rate\n\
+             1,480,NaN,NaN,NaN\n2,960,0.25,0.5,0.25\n3,1440,0.5,0.25,0.25\n",
+        )
+        .unwrap();
+        std::fs::write(
+            dir.path().join("validation.csv"),
+            "update,global_step,success_rate\n2,960,0.4\n",
+        )
+        .unwrap();
+        write_learning_curve(dir.path(), &out, "t").unwrap();
+        let svg = std::fs::read_to_string(&out).unwrap();
+        for label in ["success", "collision", "timeout", "validation"] {
+            assert!(svg.contains(label), "{label}");
+        }
+    }
+}
