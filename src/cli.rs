@@ -327,7 +327,9 @@ fn run_train(args: &TrainArgs) -> Result<()> {
         say!("interrupted: checkpoint written; continue with --resume");
     }
     say!(
-        "{} updates, {} environment steps ({:.0} steps/s in this run), {:.1} s; training SR over the last episodes {}",
+        "{} ({} parameters): {} updates, {} environment steps ({:.0} steps/s in this run), {:.1} s; training SR over the last 100 episodes {}",
+        config.policy.kind.name(),
+        outcome.parameters,
         outcome.updates,
         outcome.global_step,
         outcome.steps_per_s,
@@ -402,6 +404,12 @@ fn run_eval(args: &EvalArgs) -> Result<()> {
     };
     let elapsed = started.elapsed().as_secs_f64();
     say!("{}", eval::format_table(&rows));
+    if config.sim.human_count != 20 {
+        say!(
+            "note: {} humans per episode; the paper's figures are for 20.",
+            config.sim.human_count
+        );
+    }
     say!(
         "{} test episode(s) per scenario, seed {}, {:.2} s on {} thread(s). Paper SR: SPEC §9 (seed Fig. 2 / Table I).",
         config.eval.episodes,

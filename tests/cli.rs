@@ -423,7 +423,7 @@ fn train_then_evaluate_the_checkpoint_through_the_binary() {
         let config = tiny_train_config(dir.path(), kind);
         let out = bnbrl(&["train", "--config", config.to_str().unwrap(), "--quiet"]);
         assert!(out.status.success(), "{kind}: {}", stderr(&out));
-        assert!(stdout(&out).contains("4 updates"), "{}", stdout(&out));
+        assert!(stdout(&out).contains(" 4 updates"), "{}", stdout(&out));
         let run = dir.path().join(kind);
         for f in [
             "model.bpk",

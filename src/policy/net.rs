@@ -31,9 +31,9 @@ pub struct SeqInput {
     pub humans: usize,
     /// `[T·B, ROBOT_FEATURES]`.
     pub robot: Tensor<2>,
-    /// `[T·B, H, HUMAN_FEATURES]`.
+    /// `[T·B, W, HUMAN_FEATURES]`: the first W ≤ H distance-sorted slots.
     pub human: Tensor<3>,
-    /// `[T·B, H]`.
+    /// `[T·B, W]`.
     pub mask: Tensor<2>,
     /// `[T·B, H, 2]`.
     pub id_position: Tensor<3>,
@@ -51,7 +51,16 @@ impl SeqInput {
     /// The one place where observations become network tensors. `steps[t]` holds the B
     /// environments' observations at step t; `keep[t·B + b]` is false where env b starts an
     /// episode at step t.
+    ///
+    /// The distance-sorted human slots are cut to the largest number of detected humans in
+    /// the batch: detected humans fill the first slots, and every slot after them is masked
+    /// everywhere, so dropping those slots changes no output (tested) and saves most of the
+    /// attention work at limited FoV.
     pub fn from_observations(steps: &[&Observations], keep: &[bool], device: &Device) -> Self {
+        Self::build(steps, keep, device, true)
+    }
+
+    fn build(steps: &[&Observations], keep: &[bool], device: &Device, cut: bool) -> Self {
         let t = steps.len();
         let (b, h) = (steps[0].envs, steps[0].humans);
         assert_eq!(keep.len(), t * b, "one keep flag per env and step");
@@ -62,13 +71,35 @@ impl SeqInput {
             }
             v
         };
+        let width = if cut {
+            steps
+                .iter()
+                .flat_map(|o| o.mask.chunks(h))
+                .map(|row| row.iter().filter(|&&m| m > 0.5).count())
+                .max()
+                .unwrap_or(0)
+                .max(1)
+        } else {
+            h
+        };
+        let mut human = Vec::with_capacity(t * b * width * HUMAN_FEATURES);
+        let mut mask = Vec::with_capacity(t * b * width);
+        for o in steps {
+            for row in 0..b {
+                let first = row * h;
+                human.extend_from_slice(
+                    &o.human[first * HUMAN_FEATURES..(first + width) * HUMAN_FEATURES],
+                );
+                mask.extend_from_slice(&o.mask[first..first + width]);
+            }
+        }
         SeqInput {
             steps: t,
             envs: b,
             humans: h,
             robot: tensor(cat(&|o| &o.robot), [t * b, ROBOT_FEATURES], device),
-            human: tensor(cat(&|o| &o.human), [t * b, h, HUMAN_FEATURES], device),
-            mask: tensor(cat(&|o| &o.mask), [t * b, h], device),
+            human: tensor(human, [t * b, width, HUMAN_FEATURES], device),
+            mask: tensor(mask, [t * b, width], device),
             id_position: tensor(cat(&|o| &o.id_position), [t * b, h, 2], device),
             keep: (0..t)
                 .map(|s| {
@@ -434,6 +465,43 @@ mod tests {
             let f = fresh.mean.into_data().try_to_vec::<f32>().unwrap();
             assert!(close(&f[2..4], &whole_mean[10..12]), "{kind:?} reset");
         }
+    }
+
+    #[test]
+    fn cutting_the_always_masked_slots_changes_no_output() {
+        let device = Device::flex();
+        device.seed(9);
+        let w = NetConfig::default().widths();
+        let model = ActorCritic::new(PolicyKind::GstHhAttn, &w, 0.0, 5, &device);
+        let mut steps = [obs(3, 5, 0.0), obs(3, 5, 1.0)];
+        // At most 3 detected humans anywhere: slots 3 and 4 are masked in every row.
+        for o in &mut steps {
+            for row in 0..3 {
+                for slot in 0..5 {
+                    let detected = slot < 3 - row % 2;
+                    o.mask[row * 5 + slot] = if detected { 1.0 } else { 0.0 };
+                }
+            }
+        }
+        let refs: Vec<&Observations> = steps.iter().collect();
+        let keep = [true; 6];
+        let cut = SeqInput::from_observations(&refs, &keep, &device);
+        assert_eq!(cut.human.dims(), [6, 3, HUMAN_FEATURES]);
+        let full = SeqInput::build(&refs, &keep, &device, false);
+        let zeros = || Tensor::zeros([3, model.state_dim()], &device);
+        let a = model
+            .forward(&cut, zeros())
+            .mean
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        let b = model
+            .forward(&full, zeros())
+            .mean
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        assert!(close(&a, &b), "{a:?} vs {b:?}");
     }
 
     #[test]

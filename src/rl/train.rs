@@ -70,6 +70,7 @@ pub struct TrainOutcome {
     pub steps_per_s: f64,
     /// Where this run's wall time went.
     pub profile: Profile,
+    pub parameters: usize,
 }
 
 /// Wall time of this run by phase (s).
@@ -546,6 +547,7 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
     profile.predictor_s = envs.predictor_seconds;
     profile.total_s = elapsed;
     Ok(TrainOutcome {
+        parameters: model.num_params(),
         profile,
         out_dir: dir.clone(),
         updates: state.update,
