@@ -9,6 +9,7 @@
 //!   runs the simulator's own ORCA among *them* only (what a model of the dynamics could do at
 //!   best from what the sensor shows), and the same among *all* humans (the harness check:
 //!   near zero without events).
+//!
 //! Windows are split by whether the human's goal changed or it respawned within the horizon:
 //! those events are random draws of the simulator, unpredictable from any history.
 //!
