@@ -523,3 +523,43 @@ fn train_then_evaluate_the_checkpoint_through_the_binary() {
         stderr(&out)
     );
 }
+
+#[test]
+fn ctrl_c_stops_training_with_a_checkpoint_that_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = tiny_train_config(dir.path(), "gst_hh_attn");
+    let text = std::fs::read_to_string(&config)
+        .unwrap()
+        .replace("total_steps = 128", "total_steps = 10000000");
+    std::fs::write(&config, text).unwrap();
+    let c = config.to_str().unwrap();
+    let child = Command::new(env!("CARGO_BIN_EXE_bnbrl"))
+        .args(["train", "--config", c, "--quiet"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_secs(3));
+    let status = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(stdout(&out).contains("interrupted"), "{}", stdout(&out));
+    let run = dir.path().join("gst_hh_attn");
+    let done = csv_rows(&run.join("progress.csv")).len();
+    assert!(done > 0 && run.join("checkpoint/state.bin").exists());
+    let out = bnbrl(&[
+        "train",
+        "--config",
+        c,
+        "--quiet",
+        "--resume",
+        "--max-updates",
+        "2",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert_eq!(csv_rows(&run.join("progress.csv")).len(), done + 2);
+}

@@ -360,6 +360,52 @@ mod tests {
     }
 
     #[test]
+    fn a_non_finite_loss_is_an_error_not_a_step() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut c =
+            crate::rl::train::tests::tiny_config(dir.path(), crate::config::PolicyKind::Dsrnn);
+        c.train.rollout = 3;
+        let device = Device::flex();
+        let mut envs = crate::rl::envs::TrainEnvs::new(&c, None).unwrap();
+        envs.reset_all().unwrap();
+        let n = envs.len();
+        let model = crate::rl::train::new_model(&c, &device);
+        let mut agent = crate::policy::learned::Agent::new(model, device, n);
+        let mut r = Rollout::new(n);
+        r.clear(agent.state());
+        let mut d = crate::policy::learned::Decision::default();
+        let mut s = crate::rl::envs::StepResult::default();
+        for _ in 0..3 {
+            r.obs.push(envs.obs.clone());
+            r.keep.extend(std::iter::repeat_n(true, n));
+            agent.act(&envs.obs, &vec![true; n], None, &mut d);
+            envs.step(&d.actions, &mut s).unwrap();
+            r.actions.extend_from_slice(&d.actions);
+            r.log_probs.extend_from_slice(&d.log_probs);
+            r.values.extend_from_slice(&d.values);
+            r.rewards.extend_from_slice(&s.rewards);
+            r.dones.extend_from_slice(&s.dones);
+            r.steps += 1;
+        }
+        r.last_values = vec![0.0; n];
+        r.rewards[1] = f32::NAN;
+        let ad = Device::flex().autodiff();
+        let mut optim = burn::optim::AdamConfig::new().init();
+        let err = update(
+            crate::rl::train::new_model(&c, &ad),
+            &mut optim,
+            &r,
+            &c.train,
+            1e-3,
+            &mut crate::sim::seeds::rng_from(1, 1),
+            &ad,
+        )
+        .err()
+        .expect("a NaN reward must stop the update");
+        assert!(err.to_string().contains("non-finite"), "{err}");
+    }
+
+    #[test]
     fn explained_variance_is_one_for_perfect_values() {
         let r = [1.0, 2.0, 3.0];
         assert!((explained_variance(&r, &r) - 1.0).abs() < 1e-12);
