@@ -400,8 +400,7 @@ mod tests {
             &mut crate::sim::seeds::rng_from(1, 1),
             &ad,
         )
-        .err()
-        .expect("a NaN reward must stop the update");
+        .expect_err("a NaN reward must stop the update");
         assert!(err.to_string().contains("non-finite"), "{err}");
     }
 
