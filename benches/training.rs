@@ -13,7 +13,7 @@ use std::time::Duration;
 
 use bnbrl::config::{Config, PolicyKind, PredictorKind};
 use bnbrl::policy::learned::{Agent, Decision};
-use bnbrl::rl::envs::{StepResult, TrainEnvs};
+use bnbrl::rl::envs::TrainEnvs;
 use bnbrl::rl::ppo::{self, Rollout};
 use bnbrl::rl::train::{TrainOptions, new_model, train};
 use bnbrl::sim::seeds::rng_from;
@@ -36,24 +36,18 @@ fn rollout(c: &Config) -> Rollout {
     let n = envs.len();
     let mut agent = Agent::new(new_model(c, &device), device, n);
     let mut r = Rollout::new(n);
-    r.clear(agent.state());
-    let mut rng = rng_from(1, 2);
-    let (mut d, mut s) = (Decision::default(), StepResult::default());
-    let mut keep = vec![false; n];
-    for _ in 0..c.train.rollout {
-        r.obs.push(envs.obs.clone());
-        r.keep.extend_from_slice(&keep);
-        agent.act(&envs.obs, &keep, Some(&mut rng), &mut d);
-        envs.step(&d.actions, &mut s).unwrap();
-        r.actions.extend_from_slice(&d.actions);
-        r.log_probs.extend_from_slice(&d.log_probs);
-        r.values.extend_from_slice(&d.values);
-        r.rewards.extend_from_slice(&s.rewards);
-        r.dones.extend_from_slice(&s.dones);
-        r.steps += 1;
-        keep = s.dones.iter().map(|d| !d).collect();
-    }
-    r.last_values = agent.values(&envs.obs, &keep);
+    let (mut keep, mut ended, mut acting) = (vec![false; n], Vec::new(), 0.0);
+    r.collect(
+        c.train.rollout,
+        &mut envs,
+        &mut agent,
+        &mut keep,
+        Some(&mut rng_from(1, 2)),
+        c.train.gamma,
+        &mut ended,
+        &mut acting,
+    )
+    .unwrap();
     r
 }
 

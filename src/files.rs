@@ -27,6 +27,17 @@ pub fn write_atomic(path: &Path, bytes: impl AsRef<[u8]>) -> Result<()> {
     rename_into_place(&tmp, path)
 }
 
+/// Saves a burn module's weights to `path` atomically (`*.bpk.tmp`, then renamed).
+pub fn save_module<M: burn::module::Module>(module: &M, path: &Path) -> Result<()> {
+    ensure_parent_dir(path)?;
+    let tmp = path.with_extension("bpk.tmp");
+    module
+        .clone()
+        .save_file(&tmp)
+        .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", tmp.display()))?;
+    rename_into_place(&tmp, path)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -19,6 +19,33 @@ fn stdout(o: &Output) -> String {
     String::from_utf8_lossy(&o.stdout).into_owned()
 }
 
+/// Runs the binary, lets it get going (the Ctrl-C handler is installed before the first
+/// update), sends SIGINT after 3 s and waits for it to finish.
+fn interrupted_after_3_s(args: &[&str]) -> Output {
+    let child = Command::new(env!("CARGO_BIN_EXE_bnbrl"))
+        .args(args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_secs(3));
+    let status = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    child.wait_with_output().unwrap()
+}
+
+/// Asserts that the command failed and that its error names every one of `needles`.
+fn fails_mentioning(out: &Output, needles: &[&str]) {
+    let err = stderr(out);
+    assert!(!out.status.success(), "expected a failure; stderr: {err}");
+    for n in needles {
+        assert!(err.contains(n), "the error does not mention {n:?}: {err}");
+    }
+}
+
 fn csv_rows(path: &Path) -> Vec<csv::StringRecord> {
     csv::Reader::from_path(path)
         .unwrap()
@@ -171,11 +198,7 @@ fn recorded_episode_renders_to_svg() {
         "--at",
         "100000",
     ]);
-    assert!(
-        !out.status.success() && stderr(&out).contains("past the episode"),
-        "{}",
-        stderr(&out)
-    );
+    fails_mentioning(&out, &["past the episode"]);
 }
 
 #[test]
@@ -226,17 +249,9 @@ fn out_of_range_values_exit_nonzero_naming_key_and_range() {
         );
     }
     let out = bnbrl(&["eval", "--fov", "-5"]);
-    assert!(
-        !out.status.success() && stderr(&out).contains("--fov"),
-        "{}",
-        stderr(&out)
-    );
+    fails_mentioning(&out, &["--fov"]);
     let out = bnbrl(&["eval", "--config", "/nonexistent/x.toml"]);
-    assert!(
-        !out.status.success() && stderr(&out).contains("/nonexistent/x.toml"),
-        "{}",
-        stderr(&out)
-    );
+    fails_mentioning(&out, &["/nonexistent/x.toml"]);
 }
 
 #[test]
@@ -290,11 +305,7 @@ fn predictor_collect_train_eval_round_trip_through_the_binary() {
     let c = config.to_str().unwrap();
     // Training before collecting names the missing file.
     let out = bnbrl(&["predictor", "train", "--config", c, "--quiet"]);
-    assert!(
-        !out.status.success() && stderr(&out).contains("w.bin"),
-        "{}",
-        stderr(&out)
-    );
+    fails_mentioning(&out, &["w.bin"]);
     let out = bnbrl(&["predictor", "collect", "--config", c, "--quiet"]);
     assert!(out.status.success(), "{}", stderr(&out));
     let out = bnbrl(&[
@@ -338,11 +349,7 @@ fn predictor_collect_train_eval_round_trip_through_the_binary() {
         "--models",
         "/nonexistent/model",
     ]);
-    assert!(
-        !out.status.success() && stderr(&out).contains("/nonexistent/model"),
-        "{}",
-        stderr(&out)
-    );
+    fails_mentioning(&out, &["/nonexistent/model"]);
 }
 
 #[test]
@@ -364,20 +371,7 @@ fn ctrl_c_stops_predictor_training_with_a_checkpoint_that_resumes() {
             .status
             .success()
     );
-    let child = Command::new(env!("CARGO_BIN_EXE_bnbrl"))
-        .args(["predictor", "train", "--config", c, "--quiet"])
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    // Let it get going (the handler is installed before the first batch), then interrupt.
-    std::thread::sleep(std::time::Duration::from_secs(3));
-    let status = Command::new("kill")
-        .args(["-INT", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(status.success());
-    let out = child.wait_with_output().unwrap();
+    let out = interrupted_after_3_s(&["predictor", "train", "--config", c, "--quiet"]);
     assert!(out.status.success(), "{}", stderr(&out));
     assert!(stdout(&out).contains("interrupted"), "{}", stdout(&out));
     let state = std::fs::read_to_string(dir.path().join("model/checkpoint/state.toml")).unwrap();
@@ -478,36 +472,16 @@ fn train_then_evaluate_the_checkpoint_through_the_binary() {
         "dsrnn",
         "--quiet",
     ]);
-    assert!(
-        !out.status.success()
-            && stderr(&out).contains("gst_hh_attn")
-            && stderr(&out).contains("dsrnn"),
-        "{}",
-        stderr(&out)
-    );
+    fails_mentioning(&out, &["gst_hh_attn", "dsrnn"]);
     // Weights that do not fit the saved config name the file and the network expected.
     std::fs::copy(dir.path().join("dsrnn/model.bpk"), run.join("model.bpk")).unwrap();
     let out = bnbrl(&["eval", "--checkpoint", run.to_str().unwrap(), "--quiet"]);
-    assert!(
-        !out.status.success()
-            && stderr(&out).contains("model.bpk")
-            && stderr(&out).contains("gst_hh_attn"),
-        "{}",
-        stderr(&out)
-    );
+    fails_mentioning(&out, &["model.bpk", "gst_hh_attn"]);
     // Missing folders and learned policies without a checkpoint say what is expected.
     let out = bnbrl(&["eval", "--checkpoint", "/nonexistent/run", "--quiet"]);
-    assert!(
-        !out.status.success() && stderr(&out).contains("config.toml"),
-        "{}",
-        stderr(&out)
-    );
+    fails_mentioning(&out, &["config.toml"]);
     let out = bnbrl(&["eval", "--policy", "dsrnn", "--quiet"]);
-    assert!(
-        !out.status.success() && stderr(&out).contains("--checkpoint"),
-        "{}",
-        stderr(&out)
-    );
+    fails_mentioning(&out, &["--checkpoint"]);
     // Resuming a folder without a checkpoint is a clear error too.
     let config = tiny_train_config(&dir.path().join("fresh"), "dsrnn");
     let out = bnbrl(&[
@@ -517,11 +491,7 @@ fn train_then_evaluate_the_checkpoint_through_the_binary() {
         "--resume",
         "--quiet",
     ]);
-    assert!(
-        !out.status.success() && stderr(&out).contains("no checkpoint"),
-        "{}",
-        stderr(&out)
-    );
+    fails_mentioning(&out, &["no checkpoint"]);
 }
 
 #[test]
@@ -533,19 +503,7 @@ fn ctrl_c_stops_training_with_a_checkpoint_that_resumes() {
         .replace("total_steps = 128", "total_steps = 10000000");
     std::fs::write(&config, text).unwrap();
     let c = config.to_str().unwrap();
-    let child = Command::new(env!("CARGO_BIN_EXE_bnbrl"))
-        .args(["train", "--config", c, "--quiet"])
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    std::thread::sleep(std::time::Duration::from_secs(3));
-    let status = Command::new("kill")
-        .args(["-INT", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(status.success());
-    let out = child.wait_with_output().unwrap();
+    let out = interrupted_after_3_s(&["train", "--config", c, "--quiet"]);
     assert!(out.status.success(), "{}", stderr(&out));
     assert!(stdout(&out).contains("interrupted"), "{}", stdout(&out));
     let run = dir.path().join("gst_hh_attn");

@@ -7,7 +7,6 @@
 //! episode's result depends only on its seed and the network.
 
 use std::path::Path;
-use std::time::Duration;
 
 use anyhow::{Context, Result};
 use rayon::prelude::*;
@@ -54,18 +53,7 @@ pub fn evaluate_network(
     let mut next = 0usize;
     let mut results: Vec<Option<EpisodeResult>> = vec![None; episodes];
 
-    let bar = crate::progress::bar(
-        progress,
-        episodes as u64,
-        "{prefix} [{bar:30}] {pos}/{len} episodes  {elapsed}<{eta}  {msg}",
-    );
-    bar.set_prefix(format!(
-        "{} {} fov {}°",
-        config.policy.kind.name(),
-        scenario.name(),
-        config.sensor.fov_deg
-    ));
-    bar.enable_steady_tick(Duration::from_millis(250));
+    let bar = super::episode_bar(progress, episodes, config, scenario);
     let started = std::time::Instant::now();
     let (mut successes, mut steps) = (0usize, 0u64);
 

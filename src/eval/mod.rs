@@ -40,6 +40,28 @@ pub fn test_episode_seed(base: u64, index: usize) -> u64 {
     episode_seed(SeedPurpose::Test, base, index as u64)
 }
 
+/// The progress bar of an evaluation: episodes done, with the policy, scenario and FoV.
+pub(crate) fn episode_bar(
+    show: bool,
+    episodes: usize,
+    config: &Config,
+    scenario: Scenario,
+) -> indicatif::ProgressBar {
+    let bar = crate::progress::bar(
+        show,
+        episodes as u64,
+        "{prefix} [{bar:30}] {pos}/{len} episodes  {elapsed}<{eta}  {msg}",
+    );
+    bar.set_prefix(format!(
+        "{} {} fov {}°",
+        config.policy.kind.name(),
+        scenario.name(),
+        config.sensor.fov_deg
+    ));
+    bar.enable_steady_tick(Duration::from_millis(250));
+    bar
+}
+
 /// Seed of validation episode `index` (training-time evaluation; disjoint from test seeds).
 pub fn validation_episode_seed(base: u64, index: usize) -> u64 {
     episode_seed(SeedPurpose::Validation, base, index as u64)
@@ -83,18 +105,7 @@ pub fn evaluate(
         .num_threads(config.eval.threads)
         .build()
         .context("cannot start the evaluation thread pool")?;
-    let bar = crate::progress::bar(
-        opts.progress,
-        n as u64,
-        "{prefix} [{bar:30}] {pos}/{len} episodes  {elapsed}<{eta}  {msg}",
-    );
-    bar.set_prefix(format!(
-        "{} {} fov {}°",
-        config.policy.kind.name(),
-        scenario.name(),
-        config.sensor.fov_deg
-    ));
-    bar.enable_steady_tick(Duration::from_millis(250));
+    let bar = episode_bar(opts.progress, n, config, scenario);
     let started = std::time::Instant::now();
     let successes = AtomicUsize::new(0);
     let steps = AtomicU64::new(0);

@@ -547,12 +547,7 @@ pub fn load_model(config: &GstConfig, path: &Path, device: &Device) -> Result<Gs
 
 /// Writes weights atomically: a temporary file beside the target, then a rename.
 pub fn save_model(model: &GstModel, path: &Path) -> Result<()> {
-    let tmp = path.with_extension("bpk.tmp");
-    model
-        .clone()
-        .save_file(&tmp)
-        .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", tmp.display()))?;
-    crate::files::rename_into_place(&tmp, path)
+    crate::files::save_module(model, path)
 }
 
 /// Inference wrapper: the model in validation mode on the plain CPU device.

@@ -6,10 +6,14 @@ use burn::prelude::*;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 
+use std::time::Instant;
+
 use crate::config::TrainConfig;
 use crate::nn::{gaussian_entropy, gaussian_log_prob, tensor};
 use crate::policy::features::Observations;
+use crate::policy::learned::{Agent, Decision};
 use crate::policy::net::{ACTION_DIM, ActorCritic, SeqInput};
+use crate::rl::envs::{EpisodeEnd, StepResult, TrainEnvs};
 
 /// One rollout of T steps of E environments; arrays are `[T·E]`, t-major.
 pub struct Rollout {
@@ -46,6 +50,59 @@ impl Rollout {
             start_state: Vec::new(),
             last_values: Vec::new(),
         }
+    }
+
+    /// Runs `steps` steps of every environment with `agent` (actions sampled with `noise`, or
+    /// the mean without) and records them, starting from the agent's current recurrent state.
+    /// `keep[e]` is false where env e's next observation starts an episode; finished episodes
+    /// are appended to `ended`, and the time spent in the network is added to `acting_s`.
+    /// Timeouts are not terminal states: their last reward gets γ·V(last observation).
+    #[allow(clippy::too_many_arguments)]
+    pub fn collect(
+        &mut self,
+        steps: usize,
+        envs: &mut TrainEnvs,
+        agent: &mut Agent,
+        keep: &mut [bool],
+        mut noise: Option<&mut ChaCha8Rng>,
+        gamma: f64,
+        ended: &mut Vec<EpisodeEnd>,
+        acting_s: &mut f64,
+    ) -> anyhow::Result<()> {
+        let n = envs.len();
+        self.clear(agent.state());
+        let mut decision = Decision::default();
+        let mut step = StepResult::default();
+        for _ in 0..steps {
+            self.obs.push(envs.obs.clone());
+            self.keep.extend_from_slice(keep);
+            let acting = Instant::now();
+            agent.act(&envs.obs, keep, noise.as_deref_mut(), &mut decision);
+            *acting_s += acting.elapsed().as_secs_f64();
+            envs.step(&decision.actions, &mut step)?;
+            if step.timeouts.iter().any(|&x| x) {
+                let acting = Instant::now();
+                let v = agent.values(&envs.final_obs, &vec![true; n]);
+                *acting_s += acting.elapsed().as_secs_f64();
+                for ((r, &timeout), value) in step.rewards.iter_mut().zip(&step.timeouts).zip(v) {
+                    if timeout {
+                        *r += (gamma * f64::from(value)) as f32;
+                    }
+                }
+            }
+            self.actions.extend_from_slice(&decision.actions);
+            self.log_probs.extend_from_slice(&decision.log_probs);
+            self.values.extend_from_slice(&decision.values);
+            self.rewards.extend_from_slice(&step.rewards);
+            self.dones.extend_from_slice(&step.dones);
+            self.steps += 1;
+            for (k, d) in keep.iter_mut().zip(&step.dones) {
+                *k = !d;
+            }
+            ended.extend_from_slice(&step.ended);
+        }
+        self.last_values = agent.values(&envs.obs, keep);
+        Ok(())
     }
 
     pub fn clear(&mut self, start_state: &[f32]) {
@@ -370,24 +427,24 @@ mod tests {
         envs.reset_all().unwrap();
         let n = envs.len();
         let model = crate::rl::train::new_model(&c, &device);
-        let mut agent = crate::policy::learned::Agent::new(model, device, n);
+        let mut agent = Agent::new(model, device, n);
         let mut r = Rollout::new(n);
-        r.clear(agent.state());
-        let mut d = crate::policy::learned::Decision::default();
-        let mut s = crate::rl::envs::StepResult::default();
-        for _ in 0..3 {
-            r.obs.push(envs.obs.clone());
-            r.keep.extend(std::iter::repeat_n(true, n));
-            agent.act(&envs.obs, &vec![true; n], None, &mut d);
-            envs.step(&d.actions, &mut s).unwrap();
-            r.actions.extend_from_slice(&d.actions);
-            r.log_probs.extend_from_slice(&d.log_probs);
-            r.values.extend_from_slice(&d.values);
-            r.rewards.extend_from_slice(&s.rewards);
-            r.dones.extend_from_slice(&s.dones);
-            r.steps += 1;
-        }
-        r.last_values = vec![0.0; n];
+        let (mut keep, mut ended, mut acting) = (vec![false; n], Vec::new(), 0.0);
+        r.collect(
+            3,
+            &mut envs,
+            &mut agent,
+            &mut keep,
+            None,
+            0.99,
+            &mut ended,
+            &mut acting,
+        )
+        .unwrap();
+        assert_eq!(
+            (r.steps, r.rewards.len(), r.last_values.len()),
+            (3, 3 * n, n)
+        );
         r.rewards[1] = f32::NAN;
         let ad = Device::flex().autodiff();
         let mut optim = burn::optim::AdamConfig::new().init();

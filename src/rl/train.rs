@@ -25,11 +25,11 @@ use burn::optim::AdamConfig;
 use burn::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::envs::{EnvSnapshot, EpisodeEnd, StepResult, TrainEnvs};
+use super::envs::{EnvSnapshot, EpisodeEnd, TrainEnvs};
 use super::ppo::{self, Rollout, UpdateStats};
 use crate::config::Config;
 use crate::policy::features::predictor_for;
-use crate::policy::learned::{Agent, Decision};
+use crate::policy::learned::Agent;
 use crate::policy::net::ActorCritic;
 use crate::sim::Outcome;
 use crate::sim::seeds::{mix64, rng_from};
@@ -192,16 +192,6 @@ pub fn load_model(config: &Config, path: &Path, device: &Device) -> Result<Actor
             w
         )
     })
-}
-
-fn save_model(model: &ActorCritic, path: &Path) -> Result<()> {
-    crate::files::ensure_parent_dir(path)?;
-    let tmp = path.with_extension("bpk.tmp");
-    model
-        .clone()
-        .save_file(&tmp)
-        .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", tmp.display()))?;
-    crate::files::rename_into_place(&tmp, path)
 }
 
 fn rates(recent: &VecDeque<EpisodeEnd>) -> (f64, f64, f64, f64, f64) {
@@ -377,14 +367,14 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
                            optim: &burn::optim::ModuleOptimizer,
                            state: &TrainState|
      -> Result<()> {
-        save_model(model, &paths.checkpoint_model)?;
+        crate::files::save_module(model, &paths.checkpoint_model)?;
         let tmp = paths.checkpoint_optim.with_extension("bpk.tmp");
         optim
             .save(&tmp)
             .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", tmp.display()))?;
         crate::files::rename_into_place(&tmp, &paths.checkpoint_optim)?;
         crate::files::write_atomic(&paths.checkpoint_state, postcard::to_stdvec(state)?)?;
-        save_model(model, &paths.model)?;
+        crate::files::save_module(model, &paths.model)?;
         if state.update > 0 {
             super::curve::write_learning_curve(dir, &paths.curve, &curve_title)?;
         }
@@ -394,8 +384,7 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
     let started = Instant::now();
     let steps_at_start = state.global_step;
     let mut rollout = Rollout::new(n);
-    let mut decision = Decision::default();
-    let mut step = StepResult::default();
+    let mut ended = Vec::new();
     let mut keep = state.keep.clone();
     let mut done_here = 0usize;
     let mut last_sr = None;
@@ -412,43 +401,24 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
         let update = state.update;
         agent.model = for_acting(&model);
         agent.refresh_log_std();
-        rollout.clear(agent.state());
         let mut noise = rng_from(mix64(t.seed ^ ACTION_NOISE_TAG), update as u64);
-        for _ in 0..t.rollout {
-            rollout.obs.push(envs.obs.clone());
-            rollout.keep.extend_from_slice(&keep);
-            let acting = Instant::now();
-            agent.act(&envs.obs, &keep, Some(&mut noise), &mut decision);
-            profile.acting_s += acting.elapsed().as_secs_f64();
-            envs.step(&decision.actions, &mut step)?;
-            if step.timeouts.iter().any(|&x| x) {
-                // Timeouts are not terminal states: bootstrap from the last observation.
-                let acting = Instant::now();
-                let v = agent.values(&envs.final_obs, &vec![true; n]);
-                profile.acting_s += acting.elapsed().as_secs_f64();
-                for ((r, &timeout), value) in step.rewards.iter_mut().zip(&step.timeouts).zip(v) {
-                    if timeout {
-                        *r += (t.gamma * f64::from(value)) as f32;
-                    }
-                }
+        ended.clear();
+        rollout.collect(
+            t.rollout,
+            &mut envs,
+            &mut agent,
+            &mut keep,
+            Some(&mut noise),
+            t.gamma,
+            &mut ended,
+            &mut profile.acting_s,
+        )?;
+        for end in &ended {
+            if recent.len() == RECENT_EPISODES {
+                recent.pop_front();
             }
-            rollout.actions.extend_from_slice(&decision.actions);
-            rollout.log_probs.extend_from_slice(&decision.log_probs);
-            rollout.values.extend_from_slice(&decision.values);
-            rollout.rewards.extend_from_slice(&step.rewards);
-            rollout.dones.extend_from_slice(&step.dones);
-            rollout.steps += 1;
-            for (k, d) in keep.iter_mut().zip(&step.dones) {
-                *k = !d;
-            }
-            for end in &step.ended {
-                if recent.len() == RECENT_EPISODES {
-                    recent.pop_front();
-                }
-                recent.push_back(*end);
-            }
+            recent.push_back(*end);
         }
-        rollout.last_values = agent.values(&envs.obs, &keep);
         let lr = if t.lr_anneal {
             t.lr * (1.0 - update as f64 / total_updates as f64)
         } else {
