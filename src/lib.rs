@@ -1,9 +1,10 @@
 //! bnbrl: belief-aided navigation among humans in LiDAR blind spots.
 //!
 //! Modules follow the mission's data flow, each depending only on the ones before it:
-//! `config → sim → sensor → predict → policy → eval → cli`. (The belief tracker, networks and
-//! PPO slot in between `predict` and `eval` as their issues land.)
+//! `config → sim → sensor → predict → belief → nn → policy → rl → eval → cli` (`files` and
+//! `progress` are utilities for all).
 
+pub mod belief;
 pub mod cli;
 pub mod config;
 pub mod eval;

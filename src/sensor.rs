@@ -84,6 +84,11 @@ pub struct Lidar {
 }
 
 impl Lidar {
+    /// Detection range, edge to edge (m).
+    pub fn range(&self) -> f64 {
+        self.range
+    }
+
     pub fn new(sensor: &SensorConfig, scenario: Scenario, blink: &BlinkConfig) -> Self {
         Lidar {
             half_fov: sensor.fov_deg.to_radians() / 2.0,
