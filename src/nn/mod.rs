@@ -7,6 +7,8 @@
 //! whatever a masked slot holds never reaches the output; a query with no present key
 //! attends to nothing and gets a zero vector.
 
+pub mod bayes;
+
 use burn::module::Module;
 use burn::nn::{Linear, LinearConfig};
 use burn::prelude::*;
@@ -268,7 +270,8 @@ pub fn compute_device(kind: crate::config::ComputeDevice) -> anyhow::Result<Devi
 
 /// Re-initialises every linear layer of `module` from a generator seeded with `seed`: weights
 /// `[fan_in, fan_out]` and biases uniform in ±1/√fan_in (burn's default Linear
-/// initialisation). Other parameters (such as a log-std initialised to 0) keep their values.
+/// initialisation; for Bayes-by-Backprop layers their means). Other parameters (a log-std
+/// initialised to 0, the ρ of Bayesian layers) keep their values.
 ///
 /// Why: burn draws initial weights from one process-wide generator, which concurrent work in
 /// the same process (tests run in parallel) also draws from, so `device.seed` alone does not
@@ -306,8 +309,8 @@ impl burn::module::ModuleMapper for SeededInit {
         param.map(|t| {
             let dims = t.dims();
             let fan_in = match (D, name.as_str()) {
-                (2, _) => dims[0],
-                (1, "bias") => self.fan_in,
+                (2, "weight" | "weight_mu") => dims[0],
+                (1, "bias" | "bias_mu") => self.fan_in,
                 _ => return t,
             };
             self.fan_in = fan_in;
