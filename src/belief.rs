@@ -106,8 +106,9 @@ impl BeliefTracker {
         self.beliefs.iter().flatten()
     }
 
-    /// Updates the beliefs with the scan at t. `predicted(id)` is the trajectory predicted at t
-    /// for detected human `id` (positions at t + 1 … t + K), if it was predicted.
+    /// Updates the beliefs with the scan at t, then records the trajectories predicted at t
+    /// for the detected humans (`predicted(id)`: positions at t + 1 … t + K, if predicted).
+    /// Equivalent to [`BeliefTracker::observe`] followed by [`BeliefTracker::record_tracks`].
     pub fn update(
         &mut self,
         scan: &Scan,
@@ -115,6 +116,16 @@ impl BeliefTracker {
         robot: &Robot,
         lidar: &Lidar,
     ) {
+        self.observe(scan, robot, lidar);
+        self.record_tracks(scan, predicted);
+    }
+
+    /// First half of a step, before this step's predictor call: advances the beliefs, lets
+    /// detected humans replace theirs, turns humans lost at t into beliefs on the trajectory
+    /// predicted at their last sighting, and drops beliefs by the rules of §4. Afterwards the
+    /// belief histories of t are complete, so they can join the same predictor call as the
+    /// detected humans' histories.
+    pub fn observe(&mut self, scan: &Scan, robot: &Robot, lidar: &Lidar) {
         let n = self.beliefs.len();
         for b in self.beliefs.iter_mut().flatten() {
             b.advance();
@@ -124,7 +135,6 @@ impl BeliefTracker {
             self.seen_now[s.id] = Some(s.generation);
             // The real track replaces any belief.
             self.beliefs[s.id] = None;
-            self.last_track[s.id] = predicted(s.id).map(|t| (s.generation, t));
         }
         for id in 0..n {
             let (Some(generation), None) = (self.seen_before[id], self.seen_now[id]) else {
@@ -161,6 +171,19 @@ impl BeliefTracker {
             }
         }
         std::mem::swap(&mut self.seen_before, &mut self.seen_now);
+    }
+
+    /// Second half of a step, after the predictor call: remembers the trajectory predicted at
+    /// t for every human of `scan` (what a belief follows if the human is lost at t + 1).
+    pub fn record_tracks(
+        &mut self,
+        scan: &Scan,
+        predicted: impl Fn(usize) -> Option<[Vec2; HORIZON]>,
+    ) {
+        let n = self.last_track.len();
+        for s in scan.humans.iter().filter(|s| s.id < n) {
+            self.last_track[s.id] = predicted(s.id).map(|t| (s.generation, t));
+        }
     }
 
     /// Writes the belief histories as scene `scene` of `out` (slot = human id): beliefs with at
