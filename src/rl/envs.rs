@@ -221,6 +221,7 @@ impl TrainEnvs {
                     goal_distance_before: env.goal_distance_before,
                     goal_distance_after: robot.distance(env.world.robot.goal),
                     prediction_penalty: penalty,
+                    belief_penalty: 0.0, // beliefs join the observations with issue 5
                 },
             );
             out.rewards.push(r as f32);

@@ -3,7 +3,7 @@
 //! - reaching the goal: `goal` (+10); a collision: `collision` (−10);
 //! - else, in the danger zone (smallest gap to a human's edge during the step below
 //!   `danger_dist`): the TGRF penalty −10 · w · exp(−d² / (2σ²));
-//! - else R_pred + R_pot (+ R_bel with the belief tracker's issue), where
+//! - else R_pred + R_bel + R_pot, where
 //!   R_pred = min over predicted humans i and k = 1..K of 1[‖p_robot − û_i^{t+k}‖ < r] · R_col / 2^k
 //!   uses the predictions made from the observation *after* the step (the ones the policy sees
 //!   next) against the robot's new position, and R_pot = w_pot · (d_goal^{t−1} − d_goal^t).
@@ -41,6 +41,20 @@ pub fn prediction_penalty(
     worst
 }
 
+/// R_bel: like [`prediction_penalty`] over believed trajectories, each belief's term times its
+/// weight γ_bel^age; the most negative weighted term counts.
+pub fn belief_penalty(
+    cfg: &RewardConfig,
+    robot: Vec2,
+    beliefs: impl Iterator<Item = ([[f32; 2]; HORIZON], f64)>,
+) -> f64 {
+    beliefs
+        .map(|(trajectory, weight)| {
+            weight * prediction_penalty(cfg, robot, std::iter::once(trajectory))
+        })
+        .fold(0.0, f64::min)
+}
+
 /// Everything the reward of one step needs.
 #[derive(Debug, Clone, Copy)]
 pub struct StepFacts {
@@ -51,6 +65,8 @@ pub struct StepFacts {
     pub goal_distance_after: f64,
     /// R_pred of the new observation (0 when the prediction term is off).
     pub prediction_penalty: f64,
+    /// R_bel of the new observation's beliefs (0 without a belief tracker).
+    pub belief_penalty: f64,
 }
 
 pub fn reward(cfg: &RewardConfig, f: &StepFacts) -> f64 {
@@ -64,7 +80,8 @@ pub fn reward(cfg: &RewardConfig, f: &StepFacts) -> f64 {
             } else {
                 0.0
             };
-            pred + cfg.potential * (f.goal_distance_before - f.goal_distance_after)
+            pred + f.belief_penalty
+                + cfg.potential * (f.goal_distance_before - f.goal_distance_after)
         }
     }
 }
@@ -80,6 +97,7 @@ mod tests {
             goal_distance_before: 5.0,
             goal_distance_after: 4.8,
             prediction_penalty: 0.0,
+            belief_penalty: 0.0,
         }
     }
 
@@ -121,6 +139,30 @@ mod tests {
             ..facts()
         };
         assert!((reward(&c, &away) + 1.5 * 0.1).abs() < 1e-12);
+    }
+
+    #[test]
+    fn belief_penalty_is_discounted_by_age_and_joins_outside_the_danger_zone() {
+        let c = RewardConfig::default();
+        let far = [[10.0f32, 10.0]; HORIZON];
+        let mut near = far;
+        near[0] = [0.2, 0.0];
+        let mut later = far;
+        later[1] = [0.0, 0.3];
+        // Fresh belief (weight 1) at k = 2: −2.5; old belief (0.9³) at k = 1: −5 · 0.729.
+        let p = belief_penalty(&c, Vec2::ZERO, [(later, 1.0), (near, 0.729)].into_iter());
+        assert!((p + 3.645).abs() < 1e-12, "{p}");
+        assert_eq!(
+            belief_penalty(&c, Vec2::ZERO, [(far, 1.0)].into_iter()),
+            0.0
+        );
+        let f = StepFacts {
+            belief_penalty: p,
+            ..facts()
+        };
+        assert!((reward(&c, &f) - (p + 0.3)).abs() < 1e-12);
+        let danger = StepFacts { min_gap: 0.1, ..f };
+        assert!((reward(&c, &danger) - danger_penalty(&c, 0.1)).abs() < 1e-12);
     }
 
     #[test]
