@@ -101,7 +101,7 @@ pub fn write_learning_curve(dir: &Path, out: &Path, title: &str) -> Result<()> {
             .configure_series_labels()
             .background_style(WHITE.mix(0.85))
             .border_style(BLACK)
-            .position(SeriesLabelPosition::UpperLeft)
+            .position(SeriesLabelPosition::MiddleRight)
             .draw()
             .map_err(err)?;
         root.present().map_err(err)?;
