@@ -270,6 +270,19 @@ mod tests {
         }
     }
 
+    /// The robot facing −x: humans at +x are outside a 90° FoV.
+    fn facing_away() -> Robot {
+        Robot {
+            heading: std::f64::consts::PI,
+            ..robot()
+        }
+    }
+
+    /// Human `id` (generation 0) seen at `p`, predicted to move by `v` per step.
+    fn sighted(b: &mut BeliefTracker, id: usize, p: Vec2, v: Vec2, r: &Robot, l: &Lidar) {
+        b.update(&scan(&[(id, 0, p)], false), |_| Some(track(p, v)), r, l);
+    }
+
     /// A straight trajectory from `p` with `v` per step.
     fn track(p: Vec2, v: Vec2) -> [Vec2; HORIZON] {
         std::array::from_fn(|k| p + v * (k + 1) as f64)
@@ -322,19 +335,11 @@ mod tests {
 
     #[test]
     fn a_belief_beyond_range_plus_two_radii_is_dropped() {
-        let r = Robot {
-            heading: std::f64::consts::PI,
-            ..robot()
-        };
+        let r = facing_away();
         let l = lidar(90.0);
         let mut b = BeliefTracker::new(1, 0.3);
         let p = Vec2::new(5.4, 0.0);
-        b.update(
-            &scan(&[(0, 0, p)], false),
-            |_| Some(track(p, Vec2::new(0.15, 0.0))),
-            &r,
-            &l,
-        );
+        sighted(&mut b, 0, p, Vec2::new(0.15, 0.0), &r, &l);
         b.update(&scan(&[], false), |_| None, &r, &l);
         assert_eq!(b.beliefs().count(), 1, "5.55 m ≤ 5 + 2 · 0.3");
         b.update(&scan(&[], false), |_| None, &r, &l);
@@ -343,19 +348,11 @@ mod tests {
 
     #[test]
     fn redetection_replaces_the_belief_and_clear_forgets_everything() {
-        let r = Robot {
-            heading: std::f64::consts::PI,
-            ..robot()
-        };
+        let r = facing_away();
         let l = lidar(90.0);
         let p = Vec2::new(2.0, 0.0);
         let mut b = BeliefTracker::new(1, 0.3);
-        b.update(
-            &scan(&[(0, 0, p)], false),
-            |_| Some(track(p, Vec2::ZERO)),
-            &r,
-            &l,
-        );
+        sighted(&mut b, 0, p, Vec2::ZERO, &r, &l);
         b.update(&scan(&[], false), |_| None, &r, &l);
         assert_eq!(b.beliefs().count(), 1);
         b.update(&scan(&[(0, 0, p)], false), |_| None, &r, &l);
@@ -366,12 +363,7 @@ mod tests {
             0,
             "not predicted at its last sighting: no trajectory"
         );
-        b.update(
-            &scan(&[(0, 0, p)], false),
-            |_| Some(track(p, Vec2::ZERO)),
-            &r,
-            &l,
-        );
+        sighted(&mut b, 0, p, Vec2::ZERO, &r, &l);
         b.update(&scan(&[], false), |_| None, &r, &l);
         assert_eq!(b.beliefs().count(), 1);
         b.clear();
@@ -380,19 +372,11 @@ mod tests {
 
     #[test]
     fn a_person_seen_once_leaves_no_belief_even_after_a_predicted_predecessor() {
-        let r = Robot {
-            heading: std::f64::consts::PI,
-            ..robot()
-        };
+        let r = facing_away();
         let l = lidar(90.0);
         let p = Vec2::new(2.0, 0.0);
         let mut b = BeliefTracker::new(1, 0.3);
-        b.update(
-            &scan(&[(0, 0, p)], false),
-            |_| Some(track(p, Vec2::ZERO)),
-            &r,
-            &l,
-        );
+        sighted(&mut b, 0, p, Vec2::ZERO, &r, &l);
         // Generation 1 seen without a prediction, then lost: no trajectory of its own.
         b.update(&scan(&[(0, 1, p)], false), |_| None, &r, &l);
         b.update(&scan(&[], false), |_| None, &r, &l);
@@ -401,10 +385,7 @@ mod tests {
 
     #[test]
     fn beliefs_with_two_steps_of_history_are_re_predicted() {
-        let r = Robot {
-            heading: std::f64::consts::PI,
-            ..robot()
-        };
+        let r = facing_away();
         let l = lidar(90.0);
         let p = Vec2::new(2.0, 1.0);
         let v = Vec2::new(0.2, 0.0);
