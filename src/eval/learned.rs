@@ -8,7 +8,7 @@
 
 use std::path::Path;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use rayon::prelude::*;
 
 use super::metrics::EpisodeResult;
@@ -35,10 +35,7 @@ pub fn evaluate_network(
     let episodes = config.eval.episodes;
     let slots = episodes.min(LOCKSTEP_ENVS);
     let humans = config.sim.human_count;
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(config.eval.threads)
-        .build()
-        .context("cannot start the evaluation thread pool")?;
+    let pool = super::eval_pool(config)?;
     let record = record_dir.is_some();
     let mut runners: Vec<EpisodeRunner> = (0..slots)
         .map(|_| EpisodeRunner::new(config, scenario, record))
@@ -53,16 +50,22 @@ pub fn evaluate_network(
     let mut next = 0usize;
     let mut results: Vec<Option<EpisodeResult>> = vec![None; episodes];
 
-    let bar = super::episode_bar(progress, episodes, config, scenario);
-    let started = std::time::Instant::now();
-    let (mut successes, mut steps) = (0usize, 0u64);
-
-    for (s, slot) in current.iter_mut().enumerate() {
-        let seed = seed_of(next);
-        runners[s].reset(seed);
-        builder.reset_env(s, runners[s].scan());
-        *slot = Some((next, seed));
-        next += 1;
+    let progress = super::EpisodeProgress::new(progress, episodes, config, scenario);
+    // Puts the next episode of the queue into slot `s`, or empties the slot.
+    let mut refill = |s: usize,
+                      runner: &mut EpisodeRunner,
+                      builder: &mut ObservationBuilder,
+                      slot: &mut Option<(usize, u64)>| {
+        *slot = (next < episodes).then(|| {
+            let seed = seed_of(next);
+            runner.reset(seed);
+            builder.reset_env(s, runner.scan());
+            next += 1;
+            (next - 1, seed)
+        });
+    };
+    for (s, (runner, slot)) in runners.iter_mut().zip(current.iter_mut()).enumerate() {
+        refill(s, runner, &mut builder, slot);
     }
     loop {
         for (s, runner) in runners.iter().enumerate() {
@@ -98,35 +101,18 @@ pub fn evaluate_network(
                 continue;
             };
             let result = runners[s].finish(index, seed);
-            if let (Some(dir), Some(rec)) = (record_dir, runners[s].recording()) {
-                rec.write_csv(&dir.join(super::record::episode_file_name(index)))?;
-            }
-            successes += usize::from(result.outcome == Outcome::Success);
-            steps += u64::from(result.steps);
+            super::save_recording(record_dir, &runners[s], index)?;
+            progress.episode_done(&result);
             results[index] = Some(result);
-            bar.inc(1);
-            bar.set_message(format!(
-                "SR {:.1}%  {:.0} steps/s",
-                100.0 * successes as f64 / bar.position() as f64,
-                steps as f64 / started.elapsed().as_secs_f64().max(1e-9)
-            ));
-            if next < episodes {
-                let seed = seed_of(next);
-                runners[s].reset(seed);
-                builder.reset_env(s, runners[s].scan());
-                current[s] = Some((next, seed));
-                keep[s] = false;
-                next += 1;
-            } else {
-                current[s] = None;
-            }
+            refill(s, &mut runners[s], &mut builder, &mut current[s]);
+            keep[s] = false;
         }
         if current.iter().all(Option::is_none) {
             break;
         }
         builder.predict_all()?;
     }
-    bar.finish_and_clear();
+    progress.finish();
     Ok(results
         .into_iter()
         .map(|r| r.expect("every episode index was run"))

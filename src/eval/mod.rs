@@ -40,26 +40,75 @@ pub fn test_episode_seed(base: u64, index: usize) -> u64 {
     episode_seed(SeedPurpose::Test, base, index as u64)
 }
 
-/// The progress bar of an evaluation: episodes done, with the policy, scenario and FoV.
-pub(crate) fn episode_bar(
-    show: bool,
-    episodes: usize,
-    config: &Config,
-    scenario: Scenario,
-) -> indicatif::ProgressBar {
-    let bar = crate::progress::bar(
-        show,
-        episodes as u64,
-        "{prefix} [{bar:30}] {pos}/{len} episodes  {elapsed}<{eta}  {msg}",
-    );
-    bar.set_prefix(format!(
-        "{} {} fov {}°",
-        config.policy.kind.name(),
-        scenario.name(),
-        config.sensor.fov_deg
-    ));
-    bar.enable_steady_tick(Duration::from_millis(250));
-    bar
+/// The progress of an evaluation: a bar of episodes done (with the policy, scenario and FoV)
+/// and live figures (success rate so far, steps/s). Shared by the parallel and lockstep runs.
+pub(crate) struct EpisodeProgress {
+    bar: indicatif::ProgressBar,
+    started: std::time::Instant,
+    successes: AtomicUsize,
+    steps: AtomicU64,
+}
+
+impl EpisodeProgress {
+    pub(crate) fn new(show: bool, episodes: usize, config: &Config, scenario: Scenario) -> Self {
+        let bar = crate::progress::bar(
+            show,
+            episodes as u64,
+            "{prefix} [{bar:30}] {pos}/{len} episodes  {elapsed}<{eta}  {msg}",
+        );
+        bar.set_prefix(format!(
+            "{} {} fov {}°",
+            config.policy.kind.name(),
+            scenario.name(),
+            config.sensor.fov_deg
+        ));
+        bar.enable_steady_tick(Duration::from_millis(250));
+        EpisodeProgress {
+            bar,
+            started: std::time::Instant::now(),
+            successes: AtomicUsize::new(0),
+            steps: AtomicU64::new(0),
+        }
+    }
+
+    /// Counts one finished episode.
+    pub(crate) fn episode_done(&self, result: &EpisodeResult) {
+        let success = usize::from(result.outcome == Outcome::Success);
+        let ok = self.successes.fetch_add(success, Ordering::Relaxed) + success;
+        let steps = u64::from(result.steps);
+        let total = self.steps.fetch_add(steps, Ordering::Relaxed) + steps;
+        let done = self.bar.position() + 1;
+        self.bar.set_message(format!(
+            "SR {:.1}%  {:.0} steps/s",
+            100.0 * ok as f64 / done as f64,
+            total as f64 / self.started.elapsed().as_secs_f64().max(1e-9)
+        ));
+        self.bar.inc(1);
+    }
+
+    pub(crate) fn finish(&self) {
+        self.bar.finish_and_clear();
+    }
+}
+
+/// The worker pool of an evaluation (`eval.threads`, 0 = every core).
+pub(crate) fn eval_pool(config: &Config) -> Result<rayon::ThreadPool> {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(config.eval.threads)
+        .build()
+        .context("cannot start the evaluation thread pool")
+}
+
+/// Writes the runner's recording of episode `index` into `record_dir`, when recording.
+pub(crate) fn save_recording(
+    record_dir: Option<&Path>,
+    runner: &EpisodeRunner,
+    index: usize,
+) -> Result<()> {
+    if let (Some(dir), Some(rec)) = (record_dir, runner.recording()) {
+        rec.write_csv(&dir.join(record::episode_file_name(index)))?;
+    }
+    Ok(())
 }
 
 /// Seed of validation episode `index` (training-time evaluation; disjoint from test seeds).
@@ -74,11 +123,10 @@ pub fn evaluate(
     scenario: Scenario,
     opts: &EvalOptions,
 ) -> Result<Vec<EpisodeResult>> {
-    let n = config.eval.episodes;
     if let Some(dir) = opts.record_dir {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     }
-    if config.policy.kind.is_learned() {
+    let results = if config.policy.kind.is_learned() {
         let model = opts.network.ok_or_else(|| {
             anyhow::anyhow!(
                 "policy `{}` is a trained network: evaluate it with `bnbrl eval --checkpoint DIR` \
@@ -87,32 +135,35 @@ pub fn evaluate(
             )
         })?;
         let base = config.eval.seed;
-        let results = learned::evaluate_network(
+        learned::evaluate_network(
             config,
             scenario,
             model,
             &|i| test_episode_seed(base, i),
             opts.progress,
             opts.record_dir,
-        )?;
-        if let Some(dir) = opts.record_dir {
-            write_episode_index(&dir.join("episodes.csv"), &results)?;
-        }
-        return Ok(results);
+        )?
+    } else {
+        evaluate_per_episode(config, scenario, opts)?
+    };
+    if let Some(dir) = opts.record_dir {
+        write_episode_index(&dir.join("episodes.csv"), &results)?;
     }
-    policy::build(config)?; // fails early, with the reason, for policies built elsewhere
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(config.eval.threads)
-        .build()
-        .context("cannot start the evaluation thread pool")?;
-    let bar = episode_bar(opts.progress, n, config, scenario);
-    let started = std::time::Instant::now();
-    let successes = AtomicUsize::new(0);
-    let steps = AtomicU64::new(0);
-    let record = opts.record_dir.is_some();
+    Ok(results)
+}
 
-    let results: Result<Vec<EpisodeResult>> = pool.install(|| {
-        (0..n)
+/// Policies built per episode (ORCA): episodes in parallel, each with its own policy.
+fn evaluate_per_episode(
+    config: &Config,
+    scenario: Scenario,
+    opts: &EvalOptions,
+) -> Result<Vec<EpisodeResult>> {
+    policy::build(config)?; // fails early, with the reason, for policies built elsewhere
+    let pool = eval_pool(config)?;
+    let progress = EpisodeProgress::new(opts.progress, config.eval.episodes, config, scenario);
+    let record = opts.record_dir.is_some();
+    let results = pool.install(|| {
+        (0..config.eval.episodes)
             .into_par_iter()
             .map_init(
                 || {
@@ -124,34 +175,15 @@ pub fn evaluate(
                 |(runner, policy), index| {
                     let seed = test_episode_seed(config.eval.seed, index);
                     let result = runner.run(policy.as_mut(), index, seed);
-                    if let (Some(dir), Some(rec)) = (opts.record_dir, runner.recording()) {
-                        rec.write_csv(&dir.join(record::episode_file_name(index)))?;
-                    }
-                    let done = bar.position() + 1;
-                    let ok = successes.fetch_add(
-                        usize::from(result.outcome == Outcome::Success),
-                        Ordering::Relaxed,
-                    ) + usize::from(result.outcome == Outcome::Success);
-                    let total_steps = steps.fetch_add(u64::from(result.steps), Ordering::Relaxed)
-                        + u64::from(result.steps);
-                    let sps = total_steps as f64 / started.elapsed().as_secs_f64().max(1e-9);
-                    bar.set_message(format!(
-                        "SR {:.1}%  {:.0} steps/s",
-                        100.0 * ok as f64 / done as f64,
-                        sps
-                    ));
-                    bar.inc(1);
+                    save_recording(opts.record_dir, runner, index)?;
+                    progress.episode_done(&result);
                     Ok(result)
                 },
             )
             .collect()
     });
-    bar.finish_and_clear();
-    let results = results?;
-    if let Some(dir) = opts.record_dir {
-        write_episode_index(&dir.join("episodes.csv"), &results)?;
-    }
-    Ok(results)
+    progress.finish();
+    results
 }
 
 #[derive(Serialize)]
