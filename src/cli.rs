@@ -240,16 +240,24 @@ pub fn resolve_eval_config(args: &EvalArgs) -> Result<Config> {
         config.eval.threads = threads;
         flags.push(("eval.threads", "--threads"));
     }
+    validate_with_flags(&config, &origin, &flags)?;
+    Ok(config)
+}
+
+/// Validates a config whose values came from `origin` (a file or the defaults) and from
+/// command-line `flags` (`(key, flag)` pairs): a violation names the flag when a flag set the
+/// offending key, the origin otherwise.
+fn validate_with_flags(config: &Config, origin: &str, flags: &[(&str, &str)]) -> Result<()> {
     config.validate().map_err(|v| {
         let origin = flags
             .iter()
             .find(|(key, _)| *key == v.key)
-            .map_or(origin.clone(), |(_, flag)| {
+            .map_or(origin.to_string(), |(_, flag)| {
                 format!("command-line flag {flag}")
             });
         v.with_origin(origin)
     })?;
-    Ok(config)
+    Ok(())
 }
 
 /// The resolved config a training run saved in `dir`.
@@ -284,15 +292,7 @@ fn run_train(args: &TrainArgs) -> Result<()> {
         config.train.total_steps = steps;
         flags.push(("train.total_steps", "--steps"));
     }
-    config.validate().map_err(|v| {
-        let origin = flags
-            .iter()
-            .find(|(key, _)| *key == v.key)
-            .map_or(args.config.display().to_string(), |(_, flag)| {
-                format!("command-line flag {flag}")
-            });
-        v.with_origin(origin)
-    })?;
+    validate_with_flags(&config, &args.config.display().to_string(), &flags)?;
     let mut val_config = config.clone();
     val_config.eval.episodes = config.train.eval_episodes;
     let base = config.train.seed;
@@ -327,13 +327,14 @@ fn run_train(args: &TrainArgs) -> Result<()> {
         say!("interrupted: checkpoint written; continue with --resume");
     }
     say!(
-        "{} ({} parameters): {} updates, {} environment steps ({:.0} steps/s in this run), {:.1} s; training SR over the last 100 episodes {}",
+        "{} ({} parameters): {} updates, {} environment steps ({:.0} steps/s in this run), {:.1} s ({:.1} s over all runs); training SR over the last 100 episodes {}",
         config.policy.kind.name(),
         outcome.parameters,
         outcome.updates,
         outcome.global_step,
         outcome.steps_per_s,
         started.elapsed().as_secs_f64(),
+        outcome.total_training_s,
         outcome
             .last_success_rate
             .map_or("-".into(), |sr| format!("{:.1} %", 100.0 * sr))

@@ -38,6 +38,16 @@ pub fn save_module<M: burn::module::Module>(module: &M, path: &Path) -> Result<(
     rename_into_place(&tmp, path)
 }
 
+/// Saves an optimizer's state to `path` atomically (`*.bpk.tmp`, then renamed).
+pub fn save_optimizer(optim: &burn::optim::ModuleOptimizer, path: &Path) -> Result<()> {
+    ensure_parent_dir(path)?;
+    let tmp = path.with_extension("bpk.tmp");
+    optim
+        .save(&tmp)
+        .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", tmp.display()))?;
+    rename_into_place(&tmp, path)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -37,6 +37,21 @@ fn interrupted_after_3_s(args: &[&str]) -> Output {
     child.wait_with_output().unwrap()
 }
 
+/// A predictor config in `dir`: windows at `dir/w.bin`, the model in `dir/model`.
+fn predictor_config(dir: &Path, train_episodes: usize, epochs: usize) -> std::path::PathBuf {
+    let d = dir.display();
+    let config = dir.join("gst.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "[predictor.data]\ntrain_episodes = {train_episodes}\nval_episodes = 2\npath = \"{d}/w.bin\"\n\
+             [predictor.train]\nepochs = {epochs}\nbatch_size = 16\nout_dir = \"{d}/model\"\n"
+        ),
+    )
+    .unwrap();
+    config
+}
+
 /// Asserts that the command failed and that its error names every one of `needles`.
 fn fails_mentioning(out: &Output, needles: &[&str]) {
     let err = stderr(out);
@@ -292,16 +307,7 @@ fn shipped_configs_all_load() {
 #[test]
 fn predictor_collect_train_eval_round_trip_through_the_binary() {
     let dir = tempfile::tempdir().unwrap();
-    let d = dir.path().display();
-    let config = dir.path().join("gst.toml");
-    std::fs::write(
-        &config,
-        format!(
-            "[predictor.data]\ntrain_episodes = 3\nval_episodes = 2\npath = \"{d}/w.bin\"\n\
-             [predictor.train]\nepochs = 1\nbatch_size = 16\nout_dir = \"{d}/model\"\n"
-        ),
-    )
-    .unwrap();
+    let config = predictor_config(dir.path(), 3, 1);
     let c = config.to_str().unwrap();
     // Training before collecting names the missing file.
     let out = bnbrl(&["predictor", "train", "--config", c, "--quiet"]);
@@ -355,16 +361,7 @@ fn predictor_collect_train_eval_round_trip_through_the_binary() {
 #[test]
 fn ctrl_c_stops_predictor_training_with_a_checkpoint_that_resumes() {
     let dir = tempfile::tempdir().unwrap();
-    let d = dir.path().display();
-    let config = dir.path().join("gst.toml");
-    std::fs::write(
-        &config,
-        format!(
-            "[predictor.data]\ntrain_episodes = 30\nval_episodes = 2\npath = \"{d}/w.bin\"\n\
-             [predictor.train]\nepochs = 50\nbatch_size = 16\nout_dir = \"{d}/model\"\n"
-        ),
-    )
-    .unwrap();
+    let config = predictor_config(dir.path(), 30, 50);
     let c = config.to_str().unwrap();
     assert!(
         bnbrl(&["predictor", "collect", "--config", c, "--quiet"])

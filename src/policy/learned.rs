@@ -7,7 +7,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
 use super::features::Observations;
-use super::net::{ACTION_DIM, ActorCritic, SeqInput};
+use super::net::{ACTION_DIM, ActorCritic, SeqInput, SeqOutput};
 use crate::nn::{gaussian_log_prob_f32, tensor};
 
 /// What the policy did at one step, per environment.
@@ -33,15 +33,16 @@ pub struct Agent {
 
 impl Agent {
     pub fn new(model: ActorCritic, device: Device, envs: usize) -> Self {
-        let log_std = model.log_std.val().into_data().try_to_vec::<f32>().unwrap();
         let s = model.state_dim();
-        Agent {
+        let mut agent = Agent {
             model,
             device,
             envs,
             state: vec![0.0; envs * s],
-            log_std,
-        }
+            log_std: Vec::new(),
+        };
+        agent.refresh_log_std();
+        agent
     }
 
     /// Re-reads the log standard deviation after the weights were replaced.
@@ -64,6 +65,17 @@ impl Agent {
         self.state.copy_from_slice(state);
     }
 
+    /// One network step on `obs` from the current recurrent state (which it does not change).
+    fn step(&self, obs: &Observations, keep: &[bool]) -> SeqOutput {
+        let state = tensor(
+            self.state.clone(),
+            [self.envs, self.model.state_dim()],
+            &self.device,
+        );
+        let input = SeqInput::from_observations(&[obs], keep, &self.device);
+        self.model.forward(&input, state)
+    }
+
     /// One step: `keep[e]` is false where env e starts an episode with this observation.
     /// With `rng` the action is sampled from the Gaussian; without, it is the mean.
     pub fn act(
@@ -73,11 +85,7 @@ impl Agent {
         rng: Option<&mut ChaCha8Rng>,
         out: &mut Decision,
     ) {
-        let e = self.envs;
-        let s = self.model.state_dim();
-        let input = SeqInput::from_observations(&[obs], keep, &self.device);
-        let state = tensor(self.state.clone(), [e, s], &self.device);
-        let output = self.model.forward(&input, state);
+        let output = self.step(obs, keep);
         let mean = output.mean.into_data().try_to_vec::<f32>().unwrap();
         out.values = output.value.into_data().try_to_vec::<f32>().unwrap();
         self.state = output.state.into_data().try_to_vec::<f32>().unwrap();
@@ -109,12 +117,7 @@ impl Agent {
     /// Values of `obs` from the current recurrent state, without advancing it (the bootstrap
     /// value of a timed-out episode's last observation).
     pub fn values(&self, obs: &Observations, keep: &[bool]) -> Vec<f32> {
-        let e = self.envs;
-        let s = self.model.state_dim();
-        let input = SeqInput::from_observations(&[obs], keep, &self.device);
-        let state = tensor(self.state.clone(), [e, s], &self.device);
-        self.model
-            .forward(&input, state)
+        self.step(obs, keep)
             .value
             .into_data()
             .try_to_vec::<f32>()

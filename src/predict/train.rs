@@ -262,11 +262,7 @@ pub fn train(
                            progress: &TrainProgress|
      -> Result<()> {
         gst::save_model(model, &paths.checkpoint_model)?;
-        let tmp = paths.checkpoint_optim.with_extension("tmp");
-        optim
-            .save(&tmp)
-            .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", tmp.display()))?;
-        crate::files::rename_into_place(&tmp, &paths.checkpoint_optim)?;
+        crate::files::save_optimizer(optim, &paths.checkpoint_optim)?;
         crate::files::write_atomic(&paths.checkpoint_state, toml::to_string(progress)?)
     };
 

@@ -141,12 +141,9 @@ impl TrainEnvs {
             self.envs.len()
         );
         for (e, snapshot) in snapshots.iter().enumerate() {
-            let seed = self.seed(e, snapshot.episode);
+            self.begin_episode(e, snapshot.episode);
             let env = &mut self.envs[e];
             env.snapshot = snapshot.clone();
-            env.world.reset(seed);
-            env.lidar.scan(&env.world, &mut env.scan);
-            self.builder.reset_env(e, &env.scan);
             for a in &snapshot.actions {
                 let report = env.world.step(Vec2::new(f64::from(a[0]), f64::from(a[1])));
                 anyhow::ensure!(
@@ -164,6 +161,21 @@ impl TrainEnvs {
                 .write(e, &Observation::new(&env.world, &env.scan), &mut self.obs);
         }
         Ok(())
+    }
+
+    /// Starts training episode `episode` in environment `e`: world, first scan, fresh
+    /// observation history and an empty snapshot.
+    fn begin_episode(&mut self, e: usize, episode: u64) {
+        let seed = self.seed(e, episode);
+        let env = &mut self.envs[e];
+        env.snapshot = EnvSnapshot {
+            episode,
+            actions: Vec::new(),
+            episode_return: 0.0,
+        };
+        env.world.reset(seed);
+        env.lidar.scan(&env.world, &mut env.scan);
+        self.builder.reset_env(e, &env.scan);
     }
 
     /// Applies `actions` (`[E, 2]`) to every environment, computes rewards, and resets the
@@ -202,7 +214,6 @@ impl TrainEnvs {
                     &self.reward,
                     robot,
                     env.scan.humans.iter().filter_map(|s| {
-                        builder.predicted(e, s.id, 0)?;
                         let mut traj = [[0.0f32; 2]; HORIZON];
                         for (k, p) in traj.iter_mut().enumerate() {
                             *p = builder.predicted(e, s.id, k)?;
@@ -240,17 +251,8 @@ impl TrainEnvs {
                 episode_return: self.envs[e].snapshot.episode_return,
                 steps: self.envs[e].world.steps(),
             });
-            let episode = self.envs[e].snapshot.episode + 1;
-            let seed = self.seed(e, episode);
-            let env = &mut self.envs[e];
-            env.snapshot = EnvSnapshot {
-                episode,
-                actions: Vec::new(),
-                episode_return: 0.0,
-            };
-            env.world.reset(seed);
-            env.lidar.scan(&env.world, &mut env.scan);
-            self.builder.reset_env(e, &env.scan);
+            self.begin_episode(e, self.envs[e].snapshot.episode + 1);
+            let env = &self.envs[e];
             self.builder
                 .write(e, &Observation::new(&env.world, &env.scan), &mut self.obs);
         }

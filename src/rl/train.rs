@@ -68,6 +68,8 @@ pub struct TrainOutcome {
     pub interrupted: bool,
     pub last_success_rate: Option<f64>,
     pub steps_per_s: f64,
+    /// Training wall time of every run of this folder, resumed ones included (s).
+    pub total_training_s: f64,
     /// Where this run's wall time went.
     pub profile: Profile,
     pub parameters: usize,
@@ -97,8 +99,9 @@ struct TrainState {
     agent_state: Vec<f32>,
     /// Per env: false when its next observation starts an episode.
     keep: Vec<bool>,
-    recent: Vec<EpisodeEnd>,
-    /// Wall time of all previous runs (s).
+    /// The last `RECENT_EPISODES` finished training episodes.
+    recent: VecDeque<EpisodeEnd>,
+    /// Training wall time of all runs up to this checkpoint (s).
     elapsed_s: f64,
 }
 
@@ -340,11 +343,10 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
             envs: Vec::new(),
             agent_state: agent.state().to_vec(),
             keep: vec![false; n],
-            recent: Vec::new(),
+            recent: VecDeque::new(),
             elapsed_s: 0.0,
         }
     };
-    let mut recent: VecDeque<EpisodeEnd> = state.recent.drain(..).collect();
 
     let per_update = t.envs * t.rollout;
     let total_updates = t.total_steps.div_ceil(per_update);
@@ -363,17 +365,21 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
         config.sensor.fov_deg,
         config.sim.human_count
     );
+    let started = Instant::now();
+    let elapsed_before = state.elapsed_s;
+    // Completes the state with what lives outside it and writes the whole checkpoint.
     let save_checkpoint = |model: &ActorCritic,
                            optim: &burn::optim::ModuleOptimizer,
-                           state: &TrainState|
+                           state: &mut TrainState,
+                           envs: &TrainEnvs,
+                           agent: &Agent|
      -> Result<()> {
+        state.envs = envs.snapshots();
+        state.agent_state = agent.state().to_vec();
+        state.elapsed_s = elapsed_before + started.elapsed().as_secs_f64();
         crate::files::save_module(model, &paths.checkpoint_model)?;
-        let tmp = paths.checkpoint_optim.with_extension("bpk.tmp");
-        optim
-            .save(&tmp)
-            .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", tmp.display()))?;
-        crate::files::rename_into_place(&tmp, &paths.checkpoint_optim)?;
-        crate::files::write_atomic(&paths.checkpoint_state, postcard::to_stdvec(state)?)?;
+        crate::files::save_optimizer(optim, &paths.checkpoint_optim)?;
+        crate::files::write_atomic(&paths.checkpoint_state, postcard::to_stdvec(&*state)?)?;
         crate::files::save_module(model, &paths.model)?;
         if state.update > 0 {
             super::curve::write_learning_curve(dir, &paths.curve, &curve_title)?;
@@ -381,11 +387,9 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
         Ok(())
     };
 
-    let started = Instant::now();
     let steps_at_start = state.global_step;
     let mut rollout = Rollout::new(n);
     let mut ended = Vec::new();
-    let mut keep = state.keep.clone();
     let mut done_here = 0usize;
     let mut last_sr = None;
     let mut interrupted = false;
@@ -407,17 +411,17 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
             t.rollout,
             &mut envs,
             &mut agent,
-            &mut keep,
+            &mut state.keep,
             Some(&mut noise),
             t.gamma,
             &mut ended,
             &mut profile.acting_s,
         )?;
         for end in &ended {
-            if recent.len() == RECENT_EPISODES {
-                recent.pop_front();
+            if state.recent.len() == RECENT_EPISODES {
+                state.recent.pop_front();
             }
-            recent.push_back(*end);
+            state.recent.push_back(*end);
         }
         let lr = if t.lr_anneal {
             t.lr * (1.0 - update as f64 / total_updates as f64)
@@ -442,7 +446,7 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
         done_here += 1;
         let elapsed = started.elapsed().as_secs_f64();
         let sps = (state.global_step - steps_at_start) as f64 / elapsed.max(1e-9);
-        let (ret, len, sr, cr, tr) = rates(&recent);
+        let (ret, len, sr, cr, tr) = rates(&state.recent);
         append_row(
             &paths.progress,
             &ProgressRow {
@@ -496,27 +500,20 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
                 100.0 * v.timeout_rate
             ));
         }
-        if state.update.is_multiple_of(t.checkpoint_every) || state.update == total_updates {
-            state.envs = envs.snapshots();
-            state.agent_state = agent.state().to_vec();
-            state.keep = keep.clone();
-            state.recent = recent.iter().copied().collect();
-            save_checkpoint(&model, &optim, &state)?;
+        // The last update's checkpoint is written after the loop.
+        if state.update.is_multiple_of(t.checkpoint_every) && state.update < total_updates {
+            save_checkpoint(&model, &optim, &mut state, &envs, &agent)?;
         }
     }
     // Whatever stopped the loop, the folder ends with a checkpoint of the last update.
-    state.envs = envs.snapshots();
-    state.agent_state = agent.state().to_vec();
-    state.keep = keep;
-    state.recent = recent.iter().copied().collect();
-    state.elapsed_s += started.elapsed().as_secs_f64();
-    save_checkpoint(&model, &optim, &state)?;
+    save_checkpoint(&model, &optim, &mut state, &envs, &agent)?;
     bar.finish_and_clear();
     let elapsed = started.elapsed().as_secs_f64();
     profile.simulator_s = envs.sim_seconds;
     profile.predictor_s = envs.predictor_seconds;
     profile.total_s = elapsed;
     Ok(TrainOutcome {
+        total_training_s: state.elapsed_s,
         parameters: model.num_params(),
         profile,
         out_dir: dir.clone(),
