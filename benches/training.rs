@@ -1,6 +1,7 @@
 //! The learning stack's costs: one batched policy step for 16 environments, one PPO update
 //! (5 epochs × 2 minibatches of 8 whole 30-step sequences), and end-to-end training
-//! throughput of `gst_hh_attn` (compact) with the shipped GST predictor, simulator included.
+//! throughput of `gst_hh_attn` and `bnbrl_plus` (compact) with the shipped GST predictor,
+//! simulator included.
 //!
 //! Run: `cargo bench --bench training` (from the repository root: it loads models/gst).
 
@@ -31,10 +32,13 @@ fn config(kind: PolicyKind) -> Config {
 /// One rollout of 30 steps of 16 environments with a fresh network.
 fn rollout(c: &Config) -> Rollout {
     let device = Device::flex();
-    let mut envs = TrainEnvs::new(c, Some(bnbrl::predict::build(&c.predictor).unwrap())).unwrap();
+    let mut envs = TrainEnvs::new(c).unwrap();
     envs.reset_all().unwrap();
     let n = envs.len();
-    let mut agent = Agent::new(new_model(c, &device), device, n);
+    let model = new_model(c, &device);
+    let noise = model.draw_weight_noise(&mut rng_from(5, 6));
+    let mut agent = Agent::new(model, device, n);
+    agent.set_weight_noise(noise);
     let mut r = Rollout::new(n);
     let (mut keep, mut ended, mut acting) = (vec![false; n], Vec::new(), 0.0);
     r.collect(
@@ -52,11 +56,19 @@ fn rollout(c: &Config) -> Rollout {
 }
 
 fn learning(c: &mut Criterion) {
-    for kind in [PolicyKind::GstHhAttn, PolicyKind::Dsrnn] {
+    for kind in [
+        PolicyKind::GstHhAttn,
+        PolicyKind::Dsrnn,
+        PolicyKind::BnbrlPlus,
+    ] {
         let cfg = config(kind);
+        let complexity = ppo::ComplexityTerm::from_config(&cfg.policy.bayes);
         let r = rollout(&cfg);
         let device = Device::flex();
-        let mut agent = Agent::new(new_model(&cfg, &device), device, 16);
+        let model = new_model(&cfg, &device);
+        let noise = model.draw_weight_noise(&mut rng_from(5, 6));
+        let mut agent = Agent::new(model, device, 16);
+        agent.set_weight_noise(noise);
         let mut d = Decision::default();
         let keep = vec![true; 16];
         c.bench_function(&format!("policy/{}/act_16_envs", kind.name()), |b| {
@@ -75,37 +87,51 @@ fn learning(c: &mut Criterion) {
                     )
                 },
                 |(model, mut optim, mut shuffle)| {
-                    ppo::update(model, &mut optim, &r, &cfg.train, 3e-4, &mut shuffle, &ad).unwrap()
+                    let lr = 3e-4;
+                    ppo::update(
+                        model,
+                        &mut optim,
+                        &r,
+                        &cfg.train,
+                        lr,
+                        complexity,
+                        &mut shuffle,
+                        &ad,
+                    )
+                    .unwrap()
                 },
                 BatchSize::PerIteration,
             )
         });
         group.finish();
     }
-    // End to end, as `bnbrl train --config configs/gst_hh_attn.toml` runs it (FoV 270°).
+    // End to end, as `bnbrl train --config configs/<kind>.toml` runs it (FoV 270°).
     let mut group = c.benchmark_group("train");
     group
         .sample_size(10)
         .measurement_time(Duration::from_secs(20));
-    let dir = tempfile::tempdir().unwrap();
-    let mut cfg = Config::load(std::path::Path::new("configs/gst_hh_attn.toml")).unwrap();
-    cfg.train.out_dir = dir.path().to_path_buf();
-    cfg.train.total_steps = cfg.train.envs * cfg.train.rollout;
-    cfg.train.eval_every = 0;
-    group.bench_function("gst_hh_attn/one_update_480_env_steps_with_gst", |b| {
-        b.iter(|| {
-            train(
-                &cfg,
-                TrainOptions {
-                    progress: false,
-                    resume: false,
-                    max_updates: None,
-                    validate: None,
-                },
-            )
-            .unwrap()
-        })
-    });
+    for kind in ["gst_hh_attn", "bnbrl_plus"] {
+        let dir = tempfile::tempdir().unwrap();
+        let path = format!("configs/{kind}.toml");
+        let mut cfg = Config::load(std::path::Path::new(&path)).unwrap();
+        cfg.train.out_dir = dir.path().to_path_buf();
+        cfg.train.total_steps = cfg.train.envs * cfg.train.rollout;
+        cfg.train.eval_every = 0;
+        group.bench_function(format!("{kind}/one_update_480_env_steps_with_gst"), |b| {
+            b.iter(|| {
+                train(
+                    &cfg,
+                    TrainOptions {
+                        progress: false,
+                        resume: false,
+                        max_updates: None,
+                        validate: None,
+                    },
+                )
+                .unwrap()
+            })
+        });
+    }
     group.finish();
 }
 

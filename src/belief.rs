@@ -117,7 +117,7 @@ impl BeliefTracker {
         lidar: &Lidar,
     ) {
         self.observe(scan, robot, lidar);
-        self.record_tracks(scan, predicted);
+        self.record_tracks(scan.humans.iter().map(|s| (s.id, s.generation)), predicted);
     }
 
     /// First half of a step, before this step's predictor call: advances the beliefs, lets
@@ -174,15 +174,16 @@ impl BeliefTracker {
     }
 
     /// Second half of a step, after the predictor call: remembers the trajectory predicted at
-    /// t for every human of `scan` (what a belief follows if the human is lost at t + 1).
+    /// t for every human detected at t, given as (id, generation) (what a belief follows if
+    /// the human is lost at t + 1).
     pub fn record_tracks(
         &mut self,
-        scan: &Scan,
+        detected: impl Iterator<Item = (usize, u32)>,
         predicted: impl Fn(usize) -> Option<[Vec2; HORIZON]>,
     ) {
         let n = self.last_track.len();
-        for s in scan.humans.iter().filter(|s| s.id < n) {
-            self.last_track[s.id] = predicted(s.id).map(|t| (s.generation, t));
+        for (id, generation) in detected.filter(|&(id, _)| id < n) {
+            self.last_track[id] = predicted(id).map(|t| (generation, t));
         }
     }
 

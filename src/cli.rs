@@ -142,9 +142,17 @@ pub struct EvalArgs {
     /// Worker threads (default: every core).
     #[arg(long, value_name = "N")]
     pub threads: Option<usize>,
+    /// Weights of a Bayesian policy (bnbrl, bnbrl_plus): `mean`, `sample` or `mc:N` (N weight
+    /// samples averaged; overrides policy.bayes.eval_weights).
+    #[arg(long, value_name = "MODE", value_parser = parse_eval_weights)]
+    pub weights: Option<crate::config::EvalWeights>,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+}
+
+fn parse_eval_weights(s: &str) -> Result<crate::config::EvalWeights, String> {
+    crate::config::EvalWeights::try_from(s.to_string())
 }
 
 #[derive(Debug, Args)]
@@ -217,6 +225,9 @@ pub fn resolve_eval_config(args: &EvalArgs) -> Result<Config> {
         }
         config.policy = run.policy;
         config.sim.human_count = run.sim.human_count;
+    }
+    if let Some(w) = args.weights {
+        config.policy.bayes.eval_weights = w;
     }
     let mut flags: Vec<(&str, &str)> = Vec::new();
     if let Some(kind) = args.policy {
@@ -367,7 +378,13 @@ fn run_eval(args: &EvalArgs) -> Result<()> {
         )?),
         None => None,
     };
-    let policy = config.policy.kind.name();
+    // A Bayesian policy evaluated with sampled weights says so in its row.
+    let policy = match config.policy.bayes.eval_weights {
+        crate::config::EvalWeights::Mean => config.policy.kind.name().to_string(),
+        _ if !config.policy.kind.is_bayesian() => config.policy.kind.name().to_string(),
+        w => format!("{}[{}]", config.policy.kind.name(), String::from(w)),
+    };
+    let policy = policy.as_str();
     let fov = config.sensor.fov_deg;
     let scenario = config.eval.scenario;
     let progress = !args.quiet;

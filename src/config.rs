@@ -169,7 +169,7 @@ impl Default for BlinkConfig {
     }
 }
 
-/// Which policy drives the robot (SPEC §6). The belief-aided kinds join with their issue.
+/// Which policy drives the robot (SPEC §6).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
 #[value(rename_all = "snake_case")]
@@ -179,15 +179,52 @@ pub enum PolicyKind {
     GstHhAttn,
     /// DS-RNN: spatial edge GRUs, temporal edge GRU, edge attention, node GRU.
     Dsrnn,
+    /// `bnbrl_plus` with deterministic layers in the belief branch.
+    Bndnn,
+    /// `gst_hh_attn` + a two-layer Bayesian MLP on the flattened beliefs.
+    Bnbrl,
+    /// The seed's method: Bayesian belief embedding, BB self-attention, RB attention.
+    BnbrlPlus,
 }
 
 impl PolicyKind {
+    /// Every kind, in the order of the paper's tables.
+    pub const ALL: [PolicyKind; 6] = [
+        PolicyKind::Orca,
+        PolicyKind::Dsrnn,
+        PolicyKind::GstHhAttn,
+        PolicyKind::Bndnn,
+        PolicyKind::Bnbrl,
+        PolicyKind::BnbrlPlus,
+    ];
+
     pub fn name(self) -> &'static str {
         match self {
             PolicyKind::Orca => "orca",
             PolicyKind::GstHhAttn => "gst_hh_attn",
             PolicyKind::Dsrnn => "dsrnn",
+            PolicyKind::Bndnn => "bndnn",
+            PolicyKind::Bnbrl => "bnbrl",
+            PolicyKind::BnbrlPlus => "bnbrl_plus",
         }
+    }
+
+    /// Whether the policy observes beliefs about humans in blind spots (and earns R_bel).
+    pub fn uses_beliefs(self) -> bool {
+        matches!(
+            self,
+            PolicyKind::Bndnn | PolicyKind::Bnbrl | PolicyKind::BnbrlPlus
+        )
+    }
+
+    /// Whether the policy's observation holds the predictor's trajectories.
+    pub fn sees_predictions(self) -> bool {
+        !matches!(self, PolicyKind::Orca | PolicyKind::Dsrnn)
+    }
+
+    /// Whether the policy has Bayes-by-Backprop layers.
+    pub fn is_bayesian(self) -> bool {
+        matches!(self, PolicyKind::Bnbrl | PolicyKind::BnbrlPlus)
     }
 
     /// Whether the policy is a trained network (needs a checkpoint to evaluate).
@@ -202,6 +239,7 @@ pub struct PolicyConfig {
     pub kind: PolicyKind,
     pub orca: OrcaPolicyConfig,
     pub net: NetConfig,
+    pub bayes: BayesConfig,
 }
 
 impl Default for PolicyConfig {
@@ -210,6 +248,116 @@ impl Default for PolicyConfig {
             kind: PolicyKind::Orca,
             orca: OrcaPolicyConfig::default(),
             net: NetConfig::default(),
+            bayes: BayesConfig::default(),
+        }
+    }
+}
+
+/// The prior of the Bayes-by-Backprop weights.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PriorKind {
+    /// π·N(0, σ1²) + (1 − π)·N(0, σ2²).
+    ScaleMixture,
+    /// N(0, σ²).
+    Gaussian,
+}
+
+/// Which weights a Bayesian policy acts with during evaluation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(try_from = "String", into = "String")]
+pub enum EvalWeights {
+    /// The mean weights μ (a deterministic network).
+    Mean,
+    /// One weight sample, the same for every episode.
+    Sample,
+    /// N weight samples, each run as its own network with its own recurrent state; the action
+    /// is the average of their mean actions.
+    MonteCarlo(usize),
+}
+
+impl EvalWeights {
+    /// Weight samples evaluated per step (the mean counts as one network).
+    pub fn members(self) -> usize {
+        match self {
+            EvalWeights::Mean | EvalWeights::Sample => 1,
+            EvalWeights::MonteCarlo(n) => n,
+        }
+    }
+}
+
+impl TryFrom<String> for EvalWeights {
+    type Error = String;
+    fn try_from(s: String) -> Result<Self, String> {
+        let bad = || format!("\"{s}\" is not one of \"mean\", \"sample\", \"mc:N\" (N ≥ 1)");
+        match s.as_str() {
+            "mean" => Ok(EvalWeights::Mean),
+            "sample" => Ok(EvalWeights::Sample),
+            _ => {
+                let n: usize = s
+                    .strip_prefix("mc:")
+                    .and_then(|n| n.parse().ok())
+                    .ok_or_else(bad)?;
+                if (1..=1024).contains(&n) {
+                    Ok(EvalWeights::MonteCarlo(n))
+                } else {
+                    Err(bad())
+                }
+            }
+        }
+    }
+}
+
+impl From<EvalWeights> for String {
+    fn from(w: EvalWeights) -> String {
+        match w {
+            EvalWeights::Mean => "mean".into(),
+            EvalWeights::Sample => "sample".into(),
+            EvalWeights::MonteCarlo(n) => format!("mc:{n}"),
+        }
+    }
+}
+
+/// Bayes-by-Backprop layers of `bnbrl` and `bnbrl_plus` (SPEC §6.1).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BayesConfig {
+    pub prior: PriorKind,
+    /// Scale mixture: weight π of the wide component.
+    pub prior_pi: f64,
+    /// Scale mixture: σ1 of the wide component.
+    pub prior_sigma1: f64,
+    /// Scale mixture: σ2 of the narrow component (SPEC: e⁻⁶).
+    pub prior_sigma2: f64,
+    /// Gaussian prior: σ.
+    pub prior_sigma: f64,
+    /// Initial ρ of every weight: σ = softplus(ρ) (−5 gives σ ≈ 0.0067).
+    pub rho_init: f64,
+    /// Coefficient of the complexity cost log q(w) − log p(w) in the PPO loss (0 reproduces
+    /// the reference, which drops it).
+    pub kl_coef: f64,
+    /// A new weight sample is drawn every this many PPO updates (rollouts); the rollout and
+    /// the update that learns from it use the same sample.
+    pub noise_every: usize,
+    /// Evaluation weights: "mean", "sample" or "mc:N".
+    pub eval_weights: EvalWeights,
+    /// Seed of the evaluation weight samples ("sample", "mc:N").
+    pub eval_seed: u64,
+}
+
+impl Default for BayesConfig {
+    fn default() -> Self {
+        BayesConfig {
+            prior: PriorKind::ScaleMixture,
+            prior_pi: 0.5,
+            prior_sigma1: 1.0,
+            prior_sigma2: (-6.0f64).exp(),
+            prior_sigma: 1.0,
+            rho_init: -5.0,
+            kl_coef: 1e-6,
+            noise_every: 1,
+            eval_weights: EvalWeights::Mean,
+            eval_seed: 0,
         }
     }
 }
@@ -253,6 +401,9 @@ pub struct NetConfig {
     /// DS-RNN spatial-edge GRU width per human (paper 256).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub edge_dim: Option<usize>,
+    /// GRU hidden width of the belief-aided policies (paper 192).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub belief_gru_dim: Option<usize>,
     /// Initial log standard deviation of the Gaussian policy (SPEC: 0, i.e. σ = 1 m/s).
     pub log_std_init: f64,
 }
@@ -269,6 +420,7 @@ impl Default for NetConfig {
             gru_dim: None,
             head_hidden: None,
             edge_dim: None,
+            belief_gru_dim: None,
             log_std_init: 0.0,
         }
     }
@@ -285,6 +437,7 @@ pub struct NetWidths {
     pub gru_dim: usize,
     pub head_hidden: usize,
     pub edge_dim: usize,
+    pub belief_gru_dim: usize,
 }
 
 impl NetConfig {
@@ -299,6 +452,7 @@ impl NetConfig {
                 gru_dim: 64,
                 head_hidden: 64,
                 edge_dim: 32,
+                belief_gru_dim: 96,
             },
             NetPreset::Paper => NetWidths {
                 human_hidden: 128,
@@ -309,6 +463,7 @@ impl NetConfig {
                 gru_dim: 128,
                 head_hidden: 256,
                 edge_dim: 256,
+                belief_gru_dim: 192,
             },
         };
         NetWidths {
@@ -320,6 +475,7 @@ impl NetConfig {
             gru_dim: self.gru_dim.unwrap_or(base.gru_dim),
             head_hidden: self.head_hidden.unwrap_or(base.head_hidden),
             edge_dim: self.edge_dim.unwrap_or(base.edge_dim),
+            belief_gru_dim: self.belief_gru_dim.unwrap_or(base.belief_gru_dim),
         }
     }
 }
@@ -348,6 +504,8 @@ pub struct RewardConfig {
     pub use_prediction: bool,
     /// Weight of the potential term R_pot = w · (d_goal^{t−1} − d_goal^t).
     pub potential: f64,
+    /// γ_bel: a belief of age a (steps) weighs γ_bel^a in R_bel (belief-aided policies only).
+    pub belief_discount: f64,
 }
 
 impl Default for RewardConfig {
@@ -362,6 +520,7 @@ impl Default for RewardConfig {
             pred_exponent_offset: 0,
             use_prediction: true,
             potential: 1.5,
+            belief_discount: 0.9,
         }
     }
 }
@@ -981,6 +1140,7 @@ impl Config {
             ("policy.net.gru_dim", w.gru_dim),
             ("policy.net.head_hidden", w.head_hidden),
             ("policy.net.edge_dim", w.edge_dim),
+            ("policy.net.belief_gru_dim", w.belief_gru_dim),
         ] {
             c.count(key, v, 1, 8192);
         }
@@ -1012,6 +1172,15 @@ impl Config {
             10.0,
         );
         c.closed("reward.potential", r.potential, -1e6, 1e6);
+        c.closed("reward.belief_discount", r.belief_discount, 0.0, 1.0);
+        let b = &self.policy.bayes;
+        c.closed("policy.bayes.prior_pi", b.prior_pi, 0.0, 1.0);
+        c.open_closed("policy.bayes.prior_sigma1", b.prior_sigma1, 0.0, 1e3);
+        c.open_closed("policy.bayes.prior_sigma2", b.prior_sigma2, 0.0, 1e3);
+        c.open_closed("policy.bayes.prior_sigma", b.prior_sigma, 0.0, 1e3);
+        c.closed("policy.bayes.rho_init", b.rho_init, -30.0, 10.0);
+        c.closed("policy.bayes.kl_coef", b.kl_coef, 0.0, 1e3);
+        c.count("policy.bayes.noise_every", b.noise_every, 1, 1_000_000_000);
         let t = &self.train;
         c.count("train.envs", t.envs, 1, 4096);
         c.count("train.rollout", t.rollout, 1, 100_000);

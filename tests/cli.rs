@@ -396,7 +396,7 @@ fn tiny_train_config(dir: &Path, kind: &str) -> std::path::PathBuf {
         format!(
             "[sim]\nhuman_count = 3\n[policy]\nkind = \"{kind}\"\n\
              [policy.net]\nhuman_hidden = 8\nhuman_embed = 8\nheads = 2\nrh_attn_dim = 8\n\
-             robot_embed = 8\ngru_dim = 8\nhead_hidden = 8\nedge_dim = 8\n\
+             robot_embed = 8\ngru_dim = 8\nhead_hidden = 8\nedge_dim = 8\nbelief_gru_dim = 8\n\
              [predictor]\nkind = \"const_vel\"\n\
              [train]\nenvs = 4\nrollout = 8\nminibatches = 2\nepochs = 2\nlr = 1e-3\n\
              total_steps = 128\nout_dir = \"{}\"\neval_every = 2\neval_episodes = 4\n",
@@ -410,7 +410,8 @@ fn tiny_train_config(dir: &Path, kind: &str) -> std::path::PathBuf {
 #[test]
 fn train_then_evaluate_the_checkpoint_through_the_binary() {
     let dir = tempfile::tempdir().unwrap();
-    for kind in ["gst_hh_attn", "dsrnn"] {
+    let kinds = ["gst_hh_attn", "dsrnn", "bndnn", "bnbrl", "bnbrl_plus"];
+    for kind in kinds {
         let config = tiny_train_config(dir.path(), kind);
         let out = bnbrl(&["train", "--config", config.to_str().unwrap(), "--quiet"]);
         assert!(out.status.success(), "{kind}: {}", stderr(&out));
@@ -455,9 +456,28 @@ fn train_then_evaluate_the_checkpoint_through_the_binary() {
         assert!(out.status.success(), "{kind}: {}", stderr(&out));
         assert!(stdout(&out).contains(kind), "{}", stdout(&out));
     }
-    let rows = csv_rows(&dir.path().join("eval.csv"));
-    assert_eq!(rows.len(), 2);
-    assert_eq!((&rows[0][0], &rows[1][0]), ("gst_hh_attn", "dsrnn"));
+    let csv_path = dir.path().join("eval.csv");
+    // A Bayesian policy evaluated with 3 weight samples is labelled so.
+    let out = bnbrl(&[
+        "eval",
+        "--checkpoint",
+        dir.path().join("bnbrl_plus").to_str().unwrap(),
+        "--episodes",
+        "6",
+        "--weights",
+        "mc:3",
+        "--quiet",
+        "--csv",
+        csv_path.to_str().unwrap(),
+        "--append",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let rows = csv_rows(&csv_path);
+    let labels: Vec<&str> = rows.iter().map(|r| &r[0]).collect();
+    assert_eq!(labels[..5], kinds);
+    assert_eq!(labels[5], "bnbrl_plus[mc:3]");
+    let out = bnbrl(&["eval", "--policy", "orca", "--weights", "mc:0", "--quiet"]);
+    fails_mentioning(&out, &["mc:0", "mc:N"]);
 
     // A checkpoint of one kind asked to be another is a clear error.
     let run = dir.path().join("gst_hh_attn");

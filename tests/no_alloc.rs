@@ -13,16 +13,28 @@ struct Counting;
 
 static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
 
+thread_local! {
+    /// Only the measured thread counts: the test harness's own threads allocate whenever they
+    /// like (on a loaded machine, during the measurement).
+    static COUNTING: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+fn count() {
+    if COUNTING.with(|c| c.get()) {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count();
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count();
         unsafe { System.realloc(ptr, layout, new_size) }
     }
 }
@@ -39,13 +51,14 @@ fn stepping_episodes_allocates_nothing_after_warm_up() {
     for seed in 0..3 {
         runner.run(orca.as_mut(), 0, seed);
     }
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
     let mut steps = 0;
+    COUNTING.with(|c| c.set(true));
     for seed in 3..13 {
         let result = runner.run(orca.as_mut(), 0, seed);
         steps += result.steps;
     }
-    let allocations = ALLOCATIONS.load(Ordering::Relaxed) - before;
+    COUNTING.with(|c| c.set(false));
+    let allocations = ALLOCATIONS.load(Ordering::Relaxed);
     assert!(steps > 100, "the episodes were too short to mean anything");
     assert_eq!(allocations, 0, "{allocations} allocations in {steps} steps");
 }

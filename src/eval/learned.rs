@@ -4,7 +4,10 @@
 //! [`LOCKSTEP_ENVS`] episode slots, stepped in parallel, one predictor call and one network
 //! forward per step for all of them; a slot whose episode ended takes the next episode index.
 //! Actions are the Gaussian's mean (SPEC §6). Results come back in episode order, and an
-//! episode's result depends only on its seed and the network.
+//! episode's result depends only on its seed and the network — up to float rounding where a
+//! width is cut to the batch's widest row (human and belief slots, GST's compacted scenes):
+//! the same command always gives the same results, but an episode run beside other episodes
+//! can differ in the last bits.
 
 use std::path::Path;
 
@@ -13,15 +16,37 @@ use rayon::prelude::*;
 
 use super::metrics::EpisodeResult;
 use super::runner::EpisodeRunner;
-use crate::config::{Config, Scenario};
-use crate::policy::features::{ObservationBuilder, Observations, predictor_for};
+use crate::config::{Config, EvalWeights, Scenario};
+use crate::policy::features::{ObservationBuilder, builder_for};
 use crate::policy::learned::{Agent, Decision};
-use crate::policy::net::ActorCritic;
+use crate::policy::net::{ActorCritic, WeightNoise};
 use crate::sim::Outcome;
 use crate::sim::Vec2;
+use crate::sim::seeds::mix64;
 
 /// Episodes run side by side.
 pub const LOCKSTEP_ENVS: usize = 64;
+
+/// The weight samples a Bayesian network is evaluated with (`policy.bayes.eval_weights`):
+/// none for the mean weights (and for deterministic networks), else 1 or N samples drawn from
+/// `policy.bayes.eval_seed` — fixed for the whole evaluation, so every episode sees the same
+/// networks and results do not depend on which episodes run side by side.
+pub fn evaluation_weight_samples(config: &Config, model: &ActorCritic) -> Vec<WeightNoise> {
+    let b = &config.policy.bayes;
+    let n = match b.eval_weights {
+        EvalWeights::Mean => 0,
+        EvalWeights::Sample => 1,
+        EvalWeights::MonteCarlo(n) => n,
+    };
+    (0..n as u64)
+        .filter_map(|i| {
+            let mut rng = crate::sim::seeds::rng_from(mix64(b.eval_seed ^ EVAL_WEIGHTS_TAG), i);
+            model.draw_weight_noise(&mut rng)
+        })
+        .collect()
+}
+
+const EVAL_WEIGHTS_TAG: u64 = 0x6576_616c_7773;
 
 /// Runs episodes `0..config.eval.episodes` whose seeds `seed_of(index)` gives.
 pub fn evaluate_network(
@@ -34,15 +59,15 @@ pub fn evaluate_network(
 ) -> Result<Vec<EpisodeResult>> {
     let episodes = config.eval.episodes;
     let slots = episodes.min(LOCKSTEP_ENVS);
-    let humans = config.sim.human_count;
     let pool = super::eval_pool(config)?;
     let record = record_dir.is_some();
     let mut runners: Vec<EpisodeRunner> = (0..slots)
         .map(|_| EpisodeRunner::new(config, scenario, record))
         .collect();
-    let mut builder = ObservationBuilder::new(slots, humans, predictor_for(config)?);
-    let mut agent = Agent::new(model.clone(), burn::prelude::Device::flex(), slots);
-    let mut obs = Observations::new(slots, humans);
+    let mut builder = builder_for(config, slots)?;
+    let mut agent = Agent::new(model.clone(), burn::prelude::Device::flex(), slots)
+        .with_weight_samples(evaluation_weight_samples(config, model));
+    let mut obs = builder.observations(slots);
     let mut decision = Decision::default();
     // (episode index, seed) of each slot; None once the queue is empty.
     let mut current: Vec<Option<(usize, u64)>> = vec![None; slots];
@@ -59,7 +84,7 @@ pub fn evaluate_network(
         *slot = (next < episodes).then(|| {
             let seed = seed_of(next);
             runner.reset(seed);
-            builder.reset_env(s, runner.scan());
+            builder.reset_env(s, runner.scan(), &runner.world().robot);
             next += 1;
             (next - 1, seed)
         });
@@ -93,7 +118,7 @@ pub fn evaluate_network(
         });
         for (s, runner) in runners.iter().enumerate() {
             if current[s].is_some() && outcomes[s].is_none() {
-                builder.push(s, runner.scan());
+                builder.push(s, runner.scan(), &runner.world().robot);
             }
         }
         for s in 0..slots {
@@ -111,6 +136,13 @@ pub fn evaluate_network(
             break;
         }
         builder.predict_all()?;
+        if record {
+            for (s, runner) in runners.iter_mut().enumerate() {
+                if current[s].is_some() {
+                    runner.record_beliefs(builder.beliefs(s));
+                }
+            }
+        }
     }
     progress.finish();
     Ok(results
@@ -169,10 +201,8 @@ mod tests {
         );
     }
 
-    #[test]
-    fn lockstep_evaluation_does_not_depend_on_the_number_of_episodes() {
-        let dir = tempfile::tempdir().unwrap();
-        let mut c = crate::rl::train::tests::tiny_config(dir.path(), PolicyKind::Dsrnn);
+    fn tiny_trained(dir: &std::path::Path, kind: PolicyKind) -> (Config, ActorCritic) {
+        let mut c = crate::rl::train::tests::tiny_config(dir, kind);
         c.train.total_steps = 24;
         train(
             &c,
@@ -186,25 +216,80 @@ mod tests {
         .unwrap();
         let model = crate::rl::train::load_model(
             &c,
-            &dir.path().join("model.bpk"),
+            &dir.join("model.bpk"),
             &burn::prelude::Device::flex(),
         )
         .unwrap();
-        let run = |episodes: usize| {
-            let mut c = c.clone();
-            c.eval.episodes = episodes;
-            evaluate_network(
-                &c,
-                Scenario::Blink,
-                &model,
-                &|i| 1000 + i as u64,
-                false,
-                None,
+        (c, model)
+    }
+
+    #[test]
+    fn lockstep_evaluation_does_not_depend_on_the_number_of_episodes() {
+        for kind in [PolicyKind::Dsrnn, PolicyKind::BnbrlPlus] {
+            let dir = tempfile::tempdir().unwrap();
+            let (mut c, model) = tiny_trained(dir.path(), kind);
+            // Two weight samples for the Bayesian kind: fixed for the whole evaluation.
+            c.policy.bayes.eval_weights = EvalWeights::MonteCarlo(2);
+            let run = |episodes: usize| {
+                let mut c = c.clone();
+                c.eval.episodes = episodes;
+                evaluate_network(
+                    &c,
+                    Scenario::Blink,
+                    &model,
+                    &|i| 1000 + i as u64,
+                    false,
+                    None,
+                )
+                .unwrap()
+            };
+            let (few, many) = (run(5), run(70));
+            assert_eq!(many.len(), 70);
+            if kind == PolicyKind::Dsrnn {
+                assert_eq!(few[..], many[..5]);
+            } else {
+                // Attention over belief slots cut to the batch's widest row sums over a
+                // batch-dependent number of (zero-weight) keys: equal up to float rounding.
+                for (a, b) in few.iter().zip(&many) {
+                    assert_eq!((a.outcome, a.steps), (b.outcome, b.steps), "{kind:?}");
+                    assert!((a.path_length - b.path_length).abs() < 1e-6);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn recordings_of_a_belief_aided_policy_hold_its_beliefs_and_their_tracks() {
+        let dir = tempfile::tempdir().unwrap();
+        let (mut c, model) = tiny_trained(dir.path(), PolicyKind::BnbrlPlus);
+        c.sim.human_count = 3;
+        c.sensor.fov_deg = 90.0;
+        c.eval.episodes = 8;
+        let rec = dir.path().join("rec");
+        std::fs::create_dir_all(&rec).unwrap();
+        evaluate_network(
+            &c,
+            Scenario::Blink,
+            &model,
+            &|i| 77 + i as u64,
+            false,
+            Some(&rec),
+        )
+        .unwrap();
+        let mut beliefs = 0;
+        for i in 0..8 {
+            let r = super::super::record::Recording::read_csv(
+                &rec.join(super::super::record::episode_file_name(i)),
             )
-            .unwrap()
-        };
-        let (few, many) = (run(5), run(70));
-        assert_eq!(few[..], many[..5]);
-        assert_eq!(many.len(), 70);
+            .unwrap();
+            let count = |agent: &str| r.rows.iter().filter(|x| x.agent == agent).count();
+            let b = count(super::super::record::BELIEF);
+            assert_eq!(
+                count(super::super::record::BELIEF_TRACK),
+                b * crate::predict::HORIZON
+            );
+            beliefs += b;
+        }
+        assert!(beliefs > 0, "at FoV 90° with blinks some human is lost");
     }
 }

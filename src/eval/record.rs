@@ -1,16 +1,20 @@
 //! Trajectory recordings: one CSV per episode with one row per agent per step (robot and
-//! humans, with the detection mask), the input of `bnbrl render`.
+//! humans, with the detection mask; for belief-aided policies also every belief and its K
+//! predicted positions), the input of `bnbrl render`.
 
 use std::path::Path;
 
 use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
 
+use crate::belief::Belief;
 use crate::sensor::Scan;
 use crate::sim::World;
 
 /// One agent at one step. Robot rows have `agent = "robot"`, `id = 0`, a heading and a goal;
-/// human rows have `agent = "human"` and the detection flag.
+/// human rows have `agent = "human"` and the detection flag; belief rows (`agent = "belief"`)
+/// hold the believed position of human `id` and its age, and `agent = "belief_track"` rows its
+/// predicted position `k` steps ahead.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RecordRow {
     pub step: u32,
@@ -31,10 +35,18 @@ pub struct RecordRow {
     pub blind: bool,
     pub goal_x: f64,
     pub goal_y: f64,
+    /// Beliefs: steps since the human was lost (empty otherwise; absent in older files).
+    #[serde(default)]
+    pub age: Option<u32>,
+    /// Belief tracks: prediction step k = 1 … K.
+    #[serde(default)]
+    pub k: Option<u32>,
 }
 
 pub const ROBOT: &str = "robot";
 pub const HUMAN: &str = "human";
+pub const BELIEF: &str = "belief";
+pub const BELIEF_TRACK: &str = "belief_track";
 
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Recording {
@@ -67,6 +79,8 @@ impl Recording {
             blind: scan.blind,
             goal_x: r.goal.x,
             goal_y: r.goal.y,
+            age: None,
+            k: None,
         });
         for (id, h) in world.humans.iter().enumerate() {
             self.rows.push(RecordRow {
@@ -85,7 +99,44 @@ impl Recording {
                 blind: scan.blind,
                 goal_x: h.goal.x,
                 goal_y: h.goal.y,
+                age: None,
+                k: None,
             });
+        }
+    }
+
+    /// Appends the beliefs held at the world's current step.
+    pub fn push_beliefs<'a>(
+        &mut self,
+        world: &World,
+        blind: bool,
+        beliefs: impl Iterator<Item = &'a Belief>,
+    ) {
+        let (step, time_s) = (world.steps(), world.time());
+        for b in beliefs {
+            let row = |agent: &str, p: crate::sim::Vec2, k: Option<u32>| RecordRow {
+                step,
+                time_s,
+                agent: agent.into(),
+                id: b.id,
+                generation: b.generation,
+                x: p.x,
+                y: p.y,
+                vx: 0.0,
+                vy: 0.0,
+                radius: 0.0,
+                heading: None,
+                detected: Some(false),
+                blind,
+                goal_x: 0.0,
+                goal_y: 0.0,
+                age: Some(b.age),
+                k,
+            };
+            self.rows.push(row(BELIEF, b.position, None));
+            for (k, p) in b.trajectory.iter().enumerate() {
+                self.rows.push(row(BELIEF_TRACK, *p, Some(k as u32 + 1)));
+            }
         }
     }
 

@@ -1,6 +1,7 @@
 //! Draws one recorded episode as an SVG (the seed's Fig. 3 kind): the robot's path and goal,
-//! every human's path, and at chosen instants the robot, the humans (filled when detected) and
-//! the sensor's field-of-view wedge.
+//! every human's path, and at chosen instants the robot, the humans (filled when detected),
+//! the sensor's field-of-view wedge and — for belief-aided policies — every belief: a purple
+//! ring at the believed position labelled with its age in steps, and its predicted track.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -8,7 +9,7 @@ use std::path::Path;
 use anyhow::{Context, Result};
 use plotters::prelude::*;
 
-use crate::eval::record::{HUMAN, ROBOT, RecordRow, Recording};
+use crate::eval::record::{BELIEF, BELIEF_TRACK, HUMAN, ROBOT, RecordRow, Recording};
 
 /// What to draw besides the paths.
 #[derive(Debug, Clone)]
@@ -80,7 +81,7 @@ pub fn render_svg(recording: &Recording, opts: &RenderOptions, out: &Path) -> Re
 
     // A square view around everything, so distances look as they are.
     let (mut lo, mut hi) = ((f64::MAX, f64::MAX), (f64::MIN, f64::MIN));
-    for r in &recording.rows {
+    for r in recording.rows.iter().filter(|r| r.agent != BELIEF_TRACK) {
         lo = (lo.0.min(r.x - r.radius), lo.1.min(r.y - r.radius));
         hi = (hi.0.max(r.x + r.radius), hi.1.max(r.y + r.radius));
     }
@@ -173,6 +174,7 @@ pub fn render_svg(recording: &Recording, opts: &RenderOptions, out: &Path) -> Re
                 )))
                 .map_err(draw_err)?;
         }
+        draw_beliefs(&mut chart, recording, s, fade).map_err(draw_err)?;
         let r = robot
             .iter()
             .find(|r| r.step == s)
@@ -225,6 +227,17 @@ pub fn render_svg(recording: &Recording, opts: &RenderOptions, out: &Path) -> Re
                 + Circle::new((5, 0), 5, RGBColor(210, 40, 40).filled())
                 + Circle::new((17, 0), 5, RGBColor(120, 120, 120).mix(0.5).filled())
         });
+    if recording.rows.iter().any(|r| r.agent == BELIEF) {
+        chart
+            .draw_series(std::iter::once(Circle::new((0.0, 0.0), 0, WHITE)))
+            .map_err(draw_err)?
+            .label("belief (age in steps) and its predicted track")
+            .legend(|(x, y)| {
+                EmptyElement::at((x, y))
+                    + Circle::new((5, 0), 5, BELIEF_COLOUR.stroke_width(2))
+                    + PathElement::new(vec![(10, 0), (22, 0)], BELIEF_COLOUR.stroke_width(1))
+            });
+    }
     chart
         .configure_series_labels()
         .background_style(WHITE.mix(0.85))
@@ -233,6 +246,50 @@ pub fn render_svg(recording: &Recording, opts: &RenderOptions, out: &Path) -> Re
         .draw()
         .map_err(draw_err)?;
     root.present().map_err(draw_err)?;
+    Ok(())
+}
+
+const BELIEF_COLOUR: RGBColor = RGBColor(130, 40, 180);
+/// Believed humans are drawn with the smallest human radius (m): their size is not known.
+const BELIEF_RADIUS: f64 = 0.3;
+
+/// The beliefs held at `step`: a ring at each believed position with its age, and the track.
+fn draw_beliefs<DB: DrawingBackend>(
+    chart: &mut ChartContext<
+        '_,
+        DB,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+    >,
+    recording: &Recording,
+    step: u32,
+    fade: f64,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let colour = BELIEF_COLOUR.mix(0.35 + 0.65 * fade);
+    for b in recording
+        .rows
+        .iter()
+        .filter(|r| r.agent == BELIEF && r.step == step)
+    {
+        let mut ring = disc(b.x, b.y, BELIEF_RADIUS);
+        ring.push(ring[0]);
+        chart.draw_series(std::iter::once(PathElement::new(
+            ring,
+            colour.stroke_width(2),
+        )))?;
+        let track = std::iter::once((b.x, b.y)).chain(
+            recording
+                .rows
+                .iter()
+                .filter(|r| r.agent == BELIEF_TRACK && r.step == step && r.id == b.id)
+                .map(|r| (r.x, r.y)),
+        );
+        chart.draw_series(LineSeries::new(track, colour.stroke_width(1)))?;
+        chart.draw_series(std::iter::once(Text::new(
+            format!("{}", b.age.unwrap_or(0)),
+            (b.x + 0.3, b.y - 0.1),
+            ("sans-serif", 11).into_font().color(&BELIEF_COLOUR),
+        )))?;
+    }
     Ok(())
 }
 
@@ -290,5 +347,59 @@ mod tests {
         let last = *w.last().unwrap();
         assert!((first.1.atan2(first.0) + std::f64::consts::FRAC_PI_4).abs() < 1e-12);
         assert!((last.1.atan2(last.0) - std::f64::consts::FRAC_PI_4).abs() < 1e-12);
+    }
+
+    #[test]
+    fn beliefs_are_drawn_with_their_age_and_track() {
+        use crate::eval::record::RecordRow;
+        let row = |agent: &str, x: f64, age: Option<u32>, k: Option<u32>| RecordRow {
+            step: 0,
+            time_s: 0.0,
+            agent: agent.into(),
+            id: 2,
+            generation: 0,
+            x,
+            y: 1.0,
+            vx: 0.0,
+            vy: 0.0,
+            radius: if agent == ROBOT { 0.3 } else { 0.0 },
+            heading: (agent == ROBOT).then_some(0.0),
+            detected: None,
+            blind: false,
+            goal_x: 4.0,
+            goal_y: 0.0,
+            age,
+            k,
+        };
+        let mut rec = Recording {
+            rows: vec![row(ROBOT, 0.0, None, None), row(BELIEF, 2.0, Some(7), None)],
+        };
+        for k in 1..=5 {
+            rec.rows.push(row(
+                BELIEF_TRACK,
+                2.0 + 0.1 * f64::from(k),
+                Some(7),
+                Some(k),
+            ));
+        }
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("b.svg");
+        let opts = RenderOptions {
+            instants: vec![0],
+            fov_deg: 270.0,
+            range: 5.0,
+            title: "t".into(),
+        };
+        render_svg(&rec, &opts, &out).unwrap();
+        let svg = std::fs::read_to_string(&out).unwrap();
+        assert!(svg.contains("belief (age in steps)"), "legend");
+        assert!(
+            svg.contains("fill=\"#8228B4\">\n7\n</text>"),
+            "the age label"
+        );
+        // Without belief rows there is no belief legend.
+        rec.rows.truncate(1);
+        render_svg(&rec, &opts, &out).unwrap();
+        assert!(!std::fs::read_to_string(&out).unwrap().contains("belief"));
     }
 }

@@ -106,6 +106,13 @@ impl EpisodeRunner {
     }
 
     /// The recorded states of the current episode, when recording is on.
+    /// Records the beliefs the policy holds now (when recording).
+    pub fn record_beliefs<'a>(&mut self, beliefs: impl Iterator<Item = &'a crate::belief::Belief>) {
+        if let Some(r) = &mut self.recording {
+            r.push_beliefs(&self.world, self.scan.blind, beliefs);
+        }
+    }
+
     pub fn recording(&self) -> Option<&Recording> {
         self.recording.as_ref()
     }

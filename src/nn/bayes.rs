@@ -37,6 +37,21 @@ impl Default for BayesPrior {
     }
 }
 
+impl BayesPrior {
+    pub fn from_config(c: &crate::config::BayesConfig) -> Self {
+        match c.prior {
+            crate::config::PriorKind::ScaleMixture => BayesPrior::ScaleMixture {
+                pi: c.prior_pi,
+                sigma1: c.prior_sigma1,
+                sigma2: c.prior_sigma2,
+            },
+            crate::config::PriorKind::Gaussian => BayesPrior::Gaussian {
+                sigma: c.prior_sigma,
+            },
+        }
+    }
+}
+
 #[derive(Module, Debug)]
 pub struct BayesLinear {
     /// `[in, out]`.

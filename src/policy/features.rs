@@ -14,18 +14,26 @@
 //! - per human *slot id* (for DS-RNN's per-human edge GRUs, which must follow one person):
 //!   relative position, detected now, detected at the previous step.
 //!
+//! - beliefs `B̂_t` (belief-aided policies only) in slots sorted by distance, [`BELIEF_FEATURES`]
+//!   values each: believed relative position, the K predicted relative positions, and the
+//!   belief's weight γ_bel^age (1 when it was just lost, shrinking with age: bounded, unlike the
+//!   age in steps); the belief mask `N_t` is 1 for present beliefs.
+//!
 //! One [`ObservationBuilder::predict_all`] call runs the trajectory predictor for every
-//! environment at once.
+//! environment at once: detected humans as scenes 0..E and, with beliefs, the belief
+//! histories as scenes E..2E of the same batch.
 
 use anyhow::Result;
 
 use super::Observation;
+use crate::belief::{Belief, BeliefTracker};
 use crate::predict::{self, HORIZON, Observed, Prediction, Predictor, history::History};
-use crate::sensor::Scan;
-use crate::sim::Robot;
+use crate::sensor::{Lidar, Scan};
+use crate::sim::{Robot, Vec2};
 
 pub const ROBOT_FEATURES: usize = 10;
 pub const HUMAN_FEATURES: usize = 2 * (HORIZON + 1);
+pub const BELIEF_FEATURES: usize = HUMAN_FEATURES + 1;
 
 /// Observations of a batch of environments, row-major per environment.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -44,6 +52,12 @@ pub struct Observations {
     pub id_seen: Vec<f32>,
     /// `[E, H]`: human id (same person) detected at the previous step too.
     pub id_seen_before: Vec<f32>,
+    /// Belief slots per environment: H with beliefs, 0 without.
+    pub beliefs: usize,
+    /// `[E, beliefs, BELIEF_FEATURES]`, sorted by distance.
+    pub belief: Vec<f32>,
+    /// `[E, beliefs]`: 1 for a present belief in that sorted slot.
+    pub belief_mask: Vec<f32>,
 }
 
 /// Human slots of the networks: the crowd size, but at least one (always masked when there
@@ -53,8 +67,10 @@ pub fn slots(human_count: usize) -> usize {
 }
 
 impl Observations {
-    pub fn new(envs: usize, human_count: usize) -> Self {
+    /// Observations of `envs` environments; with `beliefs`, one belief slot per human slot.
+    pub fn new(envs: usize, human_count: usize, beliefs: bool) -> Self {
         let humans = slots(human_count);
+        let b = if beliefs { humans } else { 0 };
         Observations {
             envs,
             humans,
@@ -64,7 +80,15 @@ impl Observations {
             id_position: vec![0.0; envs * humans * 2],
             id_seen: vec![0.0; envs * humans],
             id_seen_before: vec![0.0; envs * humans],
+            beliefs: b,
+            belief: vec![0.0; envs * b * BELIEF_FEATURES],
+            belief_mask: vec![0.0; envs * b],
         }
+    }
+
+    /// Observations of `envs` environments shaped like these.
+    pub fn like(&self, envs: usize) -> Self {
+        Observations::new(envs, self.humans, self.beliefs > 0)
     }
 
     /// Copies environment `src_env` of `other` into environment `env` of `self`.
@@ -80,7 +104,31 @@ impl Observations {
         copy(&mut self.id_position, &other.id_position, h * 2);
         copy(&mut self.id_seen, &other.id_seen, h);
         copy(&mut self.id_seen_before, &other.id_seen_before, h);
+        let b = self.beliefs;
+        copy(&mut self.belief, &other.belief, b * BELIEF_FEATURES);
+        copy(&mut self.belief_mask, &other.belief_mask, b);
     }
+}
+
+/// What the belief trackers of an [`ObservationBuilder`] need.
+#[derive(Debug, Clone)]
+pub struct BeliefSetup {
+    /// The sensor's geometry: "would it be seen there", and its range.
+    pub lidar: Lidar,
+    /// The smallest human radius (m).
+    pub probe_radius: f64,
+    /// γ_bel.
+    pub discount: f64,
+}
+
+/// Per-environment belief tracking inside the builder.
+struct Beliefs {
+    setup: BeliefSetup,
+    trackers: Vec<BeliefTracker>,
+    /// (id, generation) of the humans each environment detects now.
+    detected: Vec<Vec<(usize, u32)>>,
+    order: Vec<(f32, usize)>,
+    snapshot: Vec<Belief>,
 }
 
 /// Turns scans into [`Observations`]: a rolling history per environment and one batched
@@ -94,6 +142,7 @@ pub struct ObservationBuilder {
     /// Whether `prediction` rows of an environment belong to its current history.
     prediction_fresh: Vec<bool>,
     order: Vec<(f32, usize)>,
+    beliefs: Option<Beliefs>,
 }
 
 impl ObservationBuilder {
@@ -109,7 +158,43 @@ impl ObservationBuilder {
             prediction: Prediction::default(),
             prediction_fresh: vec![false; envs],
             order: Vec::with_capacity(humans),
+            beliefs: None,
         }
+    }
+
+    /// Tracks beliefs about lost humans in every environment (belief-aided policies). Their
+    /// histories join the predictor call as scenes E..2E.
+    pub fn with_beliefs(mut self, setup: BeliefSetup) -> Self {
+        let (envs, h) = (self.envs(), self.humans);
+        self.observed = Observed::new(2 * envs, h);
+        self.beliefs = Some(Beliefs {
+            trackers: (0..envs)
+                .map(|_| BeliefTracker::new(h, setup.probe_radius))
+                .collect(),
+            setup,
+            detected: (0..envs).map(|_| Vec::with_capacity(h)).collect(),
+            order: Vec::with_capacity(h),
+            snapshot: Vec::with_capacity(h),
+        });
+        self
+    }
+
+    /// Empty observations of `envs` environments in this builder's shape.
+    pub fn observations(&self, envs: usize) -> Observations {
+        Observations::new(envs, self.humans, self.beliefs.is_some())
+    }
+
+    /// The beliefs of environment `env` now (none without belief tracking).
+    pub fn beliefs(&self, env: usize) -> impl Iterator<Item = &Belief> {
+        self.beliefs
+            .as_ref()
+            .into_iter()
+            .flat_map(move |b| b.trackers[env].beliefs())
+    }
+
+    /// γ_bel of the trackers (1 without belief tracking).
+    pub fn belief_discount(&self) -> f64 {
+        self.beliefs.as_ref().map_or(1.0, |b| b.setup.discount)
     }
 
     pub fn envs(&self) -> usize {
@@ -120,30 +205,61 @@ impl ObservationBuilder {
         self.predictor.is_some()
     }
 
-    /// Starts environment `env`'s episode with its first scan.
-    pub fn reset_env(&mut self, env: usize, scan: &Scan) {
+    /// Starts environment `env`'s episode with its first scan (`robot`: the robot then).
+    pub fn reset_env(&mut self, env: usize, scan: &Scan, robot: &Robot) {
         self.histories[env].clear();
-        self.histories[env].push(scan);
-        // A one-step history predicts nobody.
-        self.prediction_fresh[env] = false;
+        if let Some(b) = self.beliefs.as_mut() {
+            b.trackers[env].clear();
+        }
+        self.push(env, scan, robot);
     }
 
-    /// Appends environment `env`'s new scan.
-    pub fn push(&mut self, env: usize, scan: &Scan) {
+    /// Appends environment `env`'s new scan (`robot`: the robot when it was taken) and
+    /// updates its beliefs (first half of Algorithm 1's step; the rest follows the
+    /// predictor call in [`ObservationBuilder::predict_all`]).
+    pub fn push(&mut self, env: usize, scan: &Scan, robot: &Robot) {
         self.histories[env].push(scan);
         self.prediction_fresh[env] = false;
+        if let Some(b) = self.beliefs.as_mut() {
+            b.trackers[env].observe(scan, robot, &b.setup.lidar);
+            let d = &mut b.detected[env];
+            d.clear();
+            d.extend(scan.humans.iter().map(|s| (s.id, s.generation)));
+        }
     }
 
-    /// Predicts every environment's humans in one call (no-op without a predictor).
+    /// Predicts every environment's humans — and beliefs ready for re-prediction — in one
+    /// call (no-op without a predictor), then lets the trackers take the new trajectories.
     pub fn predict_all(&mut self) -> Result<()> {
         let Some(predictor) = self.predictor.as_mut() else {
             return Ok(());
         };
+        let envs = self.histories.len();
         for (e, h) in self.histories.iter().enumerate() {
             h.write_scene(&mut self.observed, e);
         }
+        if let Some(b) = self.beliefs.as_ref() {
+            for (e, t) in b.trackers.iter().enumerate() {
+                t.write_histories(&mut self.observed, envs + e);
+            }
+        }
         predictor.predict(&self.observed, &mut self.prediction)?;
         self.prediction_fresh.fill(true);
+        if let Some(b) = self.beliefs.as_mut() {
+            let (h, prediction) = (self.humans, &self.prediction);
+            for (e, t) in b.trackers.iter_mut().enumerate() {
+                t.apply_predictions(prediction, envs + e, h);
+                t.record_tracks(b.detected[e].iter().copied(), |id| {
+                    let agent = e * h + id;
+                    (prediction.predicted.get(agent) == Some(&true)).then(|| {
+                        std::array::from_fn(|k| {
+                            let m = prediction.mean(agent, k);
+                            Vec2::new(f64::from(m[0]), f64::from(m[1]))
+                        })
+                    })
+                });
+            }
+        }
         Ok(())
     }
 
@@ -204,6 +320,35 @@ impl ObservationBuilder {
             }
             out.mask[env * h + slot] = 1.0;
         }
+        self.write_beliefs(env, here, out);
+    }
+
+    fn write_beliefs(&mut self, env: usize, here: Vec2, out: &mut Observations) {
+        let Some(b) = self.beliefs.as_mut() else {
+            return;
+        };
+        let n = out.beliefs;
+        let rows = &mut out.belief[env * n * BELIEF_FEATURES..(env + 1) * n * BELIEF_FEATURES];
+        rows.fill(0.0);
+        out.belief_mask[env * n..(env + 1) * n].fill(0.0);
+        b.snapshot.clear();
+        b.snapshot.extend(b.trackers[env].beliefs().copied());
+        b.order.clear();
+        for (i, belief) in b.snapshot.iter().enumerate() {
+            b.order.push(((belief.position - here).norm() as f32, i));
+        }
+        b.order.sort_by(|x, y| x.0.total_cmp(&y.0));
+        for (slot, &(_, i)) in b.order.iter().take(n).enumerate() {
+            let belief = &b.snapshot[i];
+            let row = &mut rows[slot * BELIEF_FEATURES..(slot + 1) * BELIEF_FEATURES];
+            let rel = |p: Vec2| [(p.x - here.x) as f32, (p.y - here.y) as f32];
+            row[..2].copy_from_slice(&rel(belief.position));
+            for (k, p) in belief.trajectory.iter().enumerate() {
+                row[2 + 2 * k..4 + 2 * k].copy_from_slice(&rel(*p));
+            }
+            row[HUMAN_FEATURES] = belief.weight(b.setup.discount) as f32;
+            out.belief_mask[env * n + slot] = 1.0;
+        }
     }
 }
 
@@ -229,13 +374,30 @@ fn write_robot(r: &Robot, out: &mut [f32]) {
 /// The predictor the policy's observations use: the configured one for policies that see
 /// predictions, none for DS-RNN (current positions only). R_pred needs one as well.
 pub fn predictor_for(config: &crate::config::Config) -> Result<Option<Box<dyn Predictor>>> {
-    use crate::config::PolicyKind;
-    let sees_predictions = matches!(config.policy.kind, PolicyKind::GstHhAttn);
-    if sees_predictions || config.reward.use_prediction {
+    if config.policy.kind.sees_predictions() || config.reward.use_prediction {
         Ok(Some(predict::build(&config.predictor)?))
     } else {
         Ok(None)
     }
+}
+
+/// The observation builder of `config`'s policy for `envs` environments: its predictor, and
+/// belief trackers for the belief-aided kinds.
+pub fn builder_for(config: &crate::config::Config, envs: usize) -> Result<ObservationBuilder> {
+    let builder = ObservationBuilder::new(envs, config.sim.human_count, predictor_for(config)?);
+    Ok(if config.policy.kind.uses_beliefs() {
+        builder.with_beliefs(BeliefSetup {
+            lidar: Lidar::new(
+                &config.sensor,
+                crate::config::Scenario::Standard,
+                &config.blink,
+            ),
+            probe_radius: config.sim.human_radius_min,
+            discount: config.reward.belief_discount,
+        })
+    } else {
+        builder
+    })
 }
 
 #[cfg(test)]
@@ -274,11 +436,11 @@ mod tests {
     fn slots_are_sorted_by_distance_with_predictions_and_masks() {
         let mut b = ObservationBuilder::new(1, 3, Some(Box::new(ConstantVelocity::new(0.05))));
         let r = robot();
-        b.reset_env(0, &scan(&[(0, 5.0, 1.0), (2, 2.0, 1.0)]));
+        b.reset_env(0, &scan(&[(0, 5.0, 1.0), (2, 2.0, 1.0)]), &robot());
         let s = scan(&[(0, 5.0, 1.5), (2, 2.5, 1.0)]);
-        b.push(0, &s);
+        b.push(0, &s, &robot());
         b.predict_all().unwrap();
-        let mut out = Observations::new(1, 3);
+        let mut out = Observations::new(1, 3, false);
         let obs = Observation {
             time_s: 0.25,
             dt: 0.25,
@@ -304,9 +466,9 @@ mod tests {
     fn a_human_seen_once_repeats_its_current_position_as_prediction() {
         let mut b = ObservationBuilder::new(1, 2, Some(Box::new(ConstantVelocity::new(0.05))));
         let s = scan(&[(1, 3.0, 1.0)]);
-        b.reset_env(0, &s);
+        b.reset_env(0, &s, &robot());
         b.predict_all().unwrap();
-        let mut out = Observations::new(1, 2);
+        let mut out = Observations::new(1, 2, false);
         let obs = Observation {
             time_s: 0.0,
             dt: 0.25,
@@ -318,5 +480,93 @@ mod tests {
             assert_eq!(&out.human[2 * k..2 * k + 2], &[2.0, 0.0]);
         }
         assert_eq!(out.id_seen_before, vec![0.0, 0.0]);
+    }
+
+    /// Constant velocity that also reports how many agents of the belief scenes (E..2E) it
+    /// was asked to predict.
+    struct Spy {
+        inner: ConstantVelocity,
+        belief_agents: std::rc::Rc<std::cell::Cell<usize>>,
+    }
+
+    impl Predictor for Spy {
+        fn name(&self) -> &'static str {
+            "spy"
+        }
+        fn predict(&mut self, observed: &Observed, out: &mut Prediction) -> Result<()> {
+            let half = observed.agents() / 2;
+            self.belief_agents.set(
+                (half..observed.agents())
+                    .filter(|&a| observed.is_predictable(a))
+                    .count(),
+            );
+            self.inner.predict(observed, out)
+        }
+    }
+
+    #[test]
+    fn beliefs_join_the_same_predictor_call_stay_in_their_environment_and_clear_on_reset() {
+        use crate::config::{BlinkConfig, Scenario, SensorConfig};
+        let belief_agents = std::rc::Rc::new(std::cell::Cell::new(0));
+        let spy = Spy {
+            inner: ConstantVelocity::new(0.05),
+            belief_agents: belief_agents.clone(),
+        };
+        let sensor = SensorConfig {
+            fov_deg: 90.0,
+            ..SensorConfig::default()
+        };
+        let mut b = ObservationBuilder::new(2, 2, Some(Box::new(spy))).with_beliefs(BeliefSetup {
+            lidar: Lidar::new(&sensor, Scenario::Standard, &BlinkConfig::default()),
+            probe_radius: 0.3,
+            discount: 0.9,
+        });
+        let facing = robot(); // at (1, 1), heading 0: sees +x
+        let away = Robot {
+            heading: std::f64::consts::PI,
+            ..facing
+        };
+        // Env 0 sees human 1 walk +y at x = 3 for two steps; env 1 sees nobody.
+        b.reset_env(0, &scan(&[(1, 3.0, 1.0)]), &facing);
+        b.reset_env(1, &scan(&[]), &facing);
+        b.predict_all().unwrap();
+        b.push(0, &scan(&[(1, 3.0, 1.25)]), &facing);
+        b.push(1, &scan(&[]), &facing);
+        b.predict_all().unwrap();
+        // The robot turns away: human 1 is lost and becomes a belief at its predicted spot.
+        let mut out = b.observations(2);
+        for step in 0..3 {
+            b.push(0, &scan(&[]), &away);
+            b.push(1, &scan(&[]), &away);
+            b.predict_all().unwrap();
+            let obs = Observation {
+                time_s: 0.0,
+                dt: 0.25,
+                robot: away,
+                scan: &Scan::default(),
+            };
+            b.write(0, &obs, &mut out);
+            b.write(1, &obs, &mut out);
+            assert_eq!(out.belief_mask, vec![1.0, 0.0, 0.0, 0.0], "step {step}");
+            let y = 1.25 + 0.25 * (step + 1) as f32;
+            assert!(
+                (out.belief[1] - (y - 1.0)).abs() < 1e-5,
+                "{:?}",
+                &out.belief[..2]
+            );
+            assert!((out.belief[0] - 2.0).abs() < 1e-5);
+            let weight = out.belief[HUMAN_FEATURES];
+            assert!((weight - 0.9f32.powi(step)).abs() < 1e-6, "γ^age: {weight}");
+            // From two steps of belief history on, the belief is re-predicted in the batch.
+            assert_eq!(belief_agents.get(), usize::from(step >= 1), "step {step}");
+        }
+        assert_eq!(b.beliefs(0).count(), 1);
+        assert_eq!(b.beliefs(1).count(), 0);
+        b.reset_env(0, &scan(&[]), &away);
+        assert_eq!(
+            b.beliefs(0).count(),
+            0,
+            "a new episode starts without beliefs"
+        );
     }
 }

@@ -1,5 +1,6 @@
 //! Acting with a learned actor-critic: one batched forward for all environments per step,
-//! recurrent state kept per environment, Gaussian action noise from a seeded generator.
+//! recurrent state kept per environment, Gaussian action noise from a seeded generator, and
+//! the weight samples of Bayesian networks.
 
 use burn::prelude::*;
 use rand::Rng;
@@ -7,7 +8,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
 use super::features::Observations;
-use super::net::{ACTION_DIM, ActorCritic, SeqInput, SeqOutput};
+use super::net::{ACTION_DIM, ActorCritic, SeqInput, WeightNoise};
 use crate::nn::{gaussian_log_prob_f32, tensor};
 
 /// What the policy did at one step, per environment.
@@ -22,13 +23,29 @@ pub struct Decision {
 }
 
 /// A network on the plain (non-autodiff) device and the recurrent state of each environment.
+///
+/// A Bayesian network acts under weight samples: in training one sample per rollout (which
+/// the rollout keeps for the update); in evaluation the mean weights, or N samples run as N
+/// networks side by side, each with its own recurrent state, whose mean actions are averaged.
 pub struct Agent {
     pub model: ActorCritic,
     device: Device,
     envs: usize,
-    /// `[E, S]`.
-    state: Vec<f32>,
+    members: Vec<Member>,
     log_std: Vec<f32>,
+}
+
+/// One member's network step: `[E, 2]` means, `[E]` values, `[E, S]` new state.
+struct MemberOutput {
+    mean: Vec<f32>,
+    value: Vec<f32>,
+    state: Vec<f32>,
+}
+
+/// One weight sample (none: the mean weights) and the `[E, S]` recurrent state it carries.
+struct Member {
+    noise: Option<WeightNoise>,
+    state: Vec<f32>,
 }
 
 impl Agent {
@@ -38,11 +55,46 @@ impl Agent {
             model,
             device,
             envs,
-            state: vec![0.0; envs * s],
+            members: vec![Member {
+                noise: None,
+                state: vec![0.0; envs * s],
+            }],
             log_std: Vec::new(),
         };
         agent.refresh_log_std();
         agent
+    }
+
+    /// Acts with these weight samples from now on, one network each, every recurrent state
+    /// zero (evaluation's "sample" and "mc:N"). An empty list means the mean weights.
+    pub fn with_weight_samples(mut self, samples: Vec<WeightNoise>) -> Self {
+        let zeros = vec![0.0; self.envs * self.model.state_dim()];
+        self.members = if samples.is_empty() {
+            vec![Member {
+                noise: None,
+                state: zeros,
+            }]
+        } else {
+            samples
+                .into_iter()
+                .map(|n| Member {
+                    noise: Some(n),
+                    state: zeros.clone(),
+                })
+                .collect()
+        };
+        self
+    }
+
+    /// Sets the weight sample of a single-network agent (training), keeping its state.
+    pub fn set_weight_noise(&mut self, noise: Option<WeightNoise>) {
+        assert_eq!(self.members.len(), 1, "training acts with one network");
+        self.members[0].noise = noise;
+    }
+
+    /// The weight sample a single-network agent acts with.
+    pub fn weight_noise(&self) -> Option<&WeightNoise> {
+        self.members[0].noise.as_ref()
     }
 
     /// Re-reads the log standard deviation after the weights were replaced.
@@ -56,24 +108,50 @@ impl Agent {
             .unwrap();
     }
 
-    /// The recurrent state of every environment, `[E, S]`.
+    /// The recurrent state of every environment, `[E, S]` (of the first network).
     pub fn state(&self) -> &[f32] {
-        &self.state
+        &self.members[0].state
     }
 
     pub fn set_state(&mut self, state: &[f32]) {
-        self.state.copy_from_slice(state);
+        self.members[0].state.copy_from_slice(state);
     }
 
-    /// One network step on `obs` from the current recurrent state (which it does not change).
-    fn step(&self, obs: &Observations, keep: &[bool]) -> SeqOutput {
-        let state = tensor(
-            self.state.clone(),
-            [self.envs, self.model.state_dim()],
-            &self.device,
-        );
+    /// One network step of every member on `obs` from its current recurrent state (which
+    /// it does not change): per member (means, values, new state).
+    fn step(&self, obs: &Observations, keep: &[bool]) -> Vec<MemberOutput> {
         let input = SeqInput::from_observations(&[obs], keep, &self.device);
-        self.model.forward(&input, state)
+        self.members
+            .iter()
+            .map(|m| {
+                let state = tensor(
+                    m.state.clone(),
+                    [self.envs, self.model.state_dim()],
+                    &self.device,
+                );
+                let out = self.model.forward(&input, state, m.noise.as_ref());
+                MemberOutput {
+                    mean: out.mean.into_data().try_to_vec::<f32>().unwrap(),
+                    value: out.value.into_data().try_to_vec::<f32>().unwrap(),
+                    state: out.state.into_data().try_to_vec::<f32>().unwrap(),
+                }
+            })
+            .collect()
+    }
+
+    /// Averages over members (the only member's values unchanged).
+    fn average(outputs: &[MemberOutput], pick: fn(&MemberOutput) -> &Vec<f32>) -> Vec<f32> {
+        let mut sum = pick(&outputs[0]).clone();
+        for o in &outputs[1..] {
+            for (s, x) in sum.iter_mut().zip(pick(o)) {
+                *s += x;
+            }
+        }
+        let n = outputs.len() as f32;
+        if outputs.len() > 1 {
+            sum.iter_mut().for_each(|s| *s /= n);
+        }
+        sum
     }
 
     /// One step: `keep[e]` is false where env e starts an episode with this observation.
@@ -85,10 +163,12 @@ impl Agent {
         rng: Option<&mut ChaCha8Rng>,
         out: &mut Decision,
     ) {
-        let output = self.step(obs, keep);
-        let mean = output.mean.into_data().try_to_vec::<f32>().unwrap();
-        out.values = output.value.into_data().try_to_vec::<f32>().unwrap();
-        self.state = output.state.into_data().try_to_vec::<f32>().unwrap();
+        let outputs = self.step(obs, keep);
+        let mean = Self::average(&outputs, |o| &o.mean);
+        out.values = Self::average(&outputs, |o| &o.value);
+        for (m, o) in self.members.iter_mut().zip(outputs) {
+            m.state = o.state;
+        }
         out.actions.clear();
         out.log_probs.clear();
         match rng {
@@ -117,10 +197,6 @@ impl Agent {
     /// Values of `obs` from the current recurrent state, without advancing it (the bootstrap
     /// value of a timed-out episode's last observation).
     pub fn values(&self, obs: &Observations, keep: &[bool]) -> Vec<f32> {
-        self.step(obs, keep)
-            .value
-            .into_data()
-            .try_to_vec::<f32>()
-            .unwrap()
+        Self::average(&self.step(obs, keep), |o| &o.value)
     }
 }

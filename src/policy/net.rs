@@ -7,7 +7,17 @@
 //!   temporal edge GRU on the robot's velocity, edge attention (temporal state queries spatial
 //!   states), node GRU over [robot embedding, attended spatial state, temporal state].
 //!
-//! Both map a *sequence* of observations `[T·B]` (row t·B + b) and the recurrent state of the B
+//! - `bnbrl_plus` / `bndnn` / `bnbrl` (the seed's method and its ablations): `gst_hh_attn` plus
+//!   a belief branch whose output v_RB joins the GRU input, h_t = GRU(h_{t−1}, [v_RH, w_t, v_RB]).
+//!   `bnbrl_plus` embeds each belief with two Bayes-by-Backprop layers, mixes them with
+//!   belief–belief self-attention masked by the belief mask, and pools them with robot–belief
+//!   attention; `bndnn` does the same with ordinary layers; `bnbrl` feeds the flattened belief
+//!   slots through a two-layer Bayesian MLP instead (no BB/RB attention).
+//!
+//! Bayesian layers act under a weight sample ε ([`WeightNoise`]) chosen by the caller: the
+//! rollout stores the sample it acted with and the PPO update evaluates under the same one.
+//!
+//! All map a *sequence* of observations `[T·B]` (row t·B + b) and the recurrent state of the B
 //! environments at its start to action means, values and the final state, so that a rollout
 //! step (T = 1) and a PPO minibatch of whole 30-step sequences run the same code. Everything
 //! that is not recurrent runs once on all T·B rows; only the GRUs loop over time.
@@ -17,9 +27,14 @@
 use burn::module::{Module, Param};
 use burn::prelude::*;
 
-use super::features::{HUMAN_FEATURES, Observations, ROBOT_FEATURES};
+use rand::Rng;
+use rand_distr::StandardNormal;
+
+use super::features::{BELIEF_FEATURES, HUMAN_FEATURES, Observations, ROBOT_FEATURES};
 use crate::config::{NetWidths, PolicyKind};
+use crate::nn::bayes::{BayesLinear, BayesNoise, BayesPrior};
 use crate::nn::{Activation, AttentionPool, GruCell, Mlp, MultiHeadAttention, tensor};
+use burn::tensor::activation::relu;
 
 /// Action dimension: (vx, vy).
 pub const ACTION_DIM: usize = 2;
@@ -45,6 +60,11 @@ pub struct SeqInput {
     pub keep_edge: Vec<Tensor<2>>,
     /// DS-RNN per step `[B, H]`: detected now.
     pub seen: Vec<Tensor<2>>,
+    /// Belief-aided kinds: `[T·B, H, BELIEF_FEATURES]` (all slots; the flattened-belief MLP
+    /// needs them all) and the belief mask `[T·B, H]`.
+    pub belief: Option<(Tensor<3>, Tensor<2>)>,
+    /// Largest number of beliefs in any row (≥ 1): attention may drop the slots after it.
+    pub belief_width: usize,
 }
 
 impl SeqInput {
@@ -123,7 +143,136 @@ impl SeqInput {
                 .iter()
                 .map(|o| tensor(o.id_seen.clone(), [b, h], device))
                 .collect(),
+            belief: (steps[0].beliefs > 0).then(|| {
+                let n = steps[0].beliefs;
+                (
+                    tensor(cat(&|o| &o.belief), [t * b, n, BELIEF_FEATURES], device),
+                    tensor(cat(&|o| &o.belief_mask), [t * b, n], device),
+                )
+            }),
+            belief_width: steps
+                .iter()
+                .flat_map(|o| o.belief_mask.chunks(o.beliefs.max(1)))
+                .map(|row| row.iter().filter(|&&m| m > 0.5).count())
+                .max()
+                .unwrap_or(0)
+                .clamp(1, steps[0].beliefs.max(1)),
         }
+    }
+}
+
+/// One weight sample ε ~ N(0, 1) for every Bayes-by-Backprop layer of a network, on the host
+/// (so a rollout can keep it and the update can upload it to its own device).
+#[derive(Debug, Clone, PartialEq)]
+pub struct WeightNoise {
+    /// Per Bayesian layer: weight noise `[in·out]`, bias noise `[out]`.
+    layers: Vec<(Vec<f32>, Vec<f32>)>,
+}
+
+/// The belief branch of the belief-aided kinds: belief slots → v_RB.
+#[derive(Module, Debug)]
+pub struct BeliefBranch {
+    /// The two Bayes-by-Backprop layers (`bnbrl_plus`, `bnbrl`); empty for `bndnn`.
+    bayes: Vec<BayesLinear>,
+    /// `bndnn`'s deterministic two-layer embedding.
+    plain: Option<Mlp>,
+    /// BB self-attention and RB attention (`bnbrl_plus`, `bndnn`); none for `bnbrl`.
+    bb_attention: Option<MultiHeadAttention>,
+    rb_attention: Option<AttentionPool>,
+}
+
+impl BeliefBranch {
+    fn new(kind: PolicyKind, w: &NetWidths, slots: usize, rho_init: f64, device: &Device) -> Self {
+        let (hid, emb) = (w.human_hidden, w.human_embed);
+        let flat = kind == PolicyKind::Bnbrl;
+        let input = if flat {
+            slots * BELIEF_FEATURES
+        } else {
+            BELIEF_FEATURES
+        };
+        let bayes = if kind.is_bayesian() {
+            vec![
+                BayesLinear::new(input, hid, rho_init, device),
+                BayesLinear::new(hid, emb, rho_init, device),
+            ]
+        } else {
+            Vec::new()
+        };
+        BeliefBranch {
+            bayes,
+            plain: (!kind.is_bayesian())
+                .then(|| Mlp::new(&[input, hid, emb], Activation::Relu, true, device)),
+            bb_attention: (!flat)
+                .then(|| MultiHeadAttention::new(emb, emb, emb, emb, w.heads, device)),
+            rb_attention: (!flat)
+                .then(|| AttentionPool::new(w.robot_embed, emb, w.rh_attn_dim, device)),
+        }
+    }
+
+    /// The two-layer embedding (ReLU after each) of `x [N, in]`.
+    fn embed(&self, x: Tensor<2>, noise: Option<&[BayesNoise]>) -> Tensor<2> {
+        match &self.plain {
+            Some(mlp) => mlp.forward(x),
+            None => {
+                let n = |i: usize| noise.map(|n| &n[i]);
+                let h = relu(self.bayes[0].forward(x, n(0)));
+                relu(self.bayes[1].forward(h, n(1)))
+            }
+        }
+    }
+
+    /// v_RB `[T·B, emb]` from the belief slots, with the robot embedding as the RB query.
+    fn forward(
+        &self,
+        input: &SeqInput,
+        robot: Tensor<2>,
+        noise: Option<&[BayesNoise]>,
+    ) -> Tensor<2> {
+        let (belief, mask) = input
+            .belief
+            .clone()
+            .expect("a belief-aided network needs belief observations");
+        let [rows, slots, f] = belief.dims();
+        match (&self.bb_attention, &self.rb_attention) {
+            (Some(bb), Some(rb)) => {
+                // Slots after the widest row are masked everywhere: dropping them is exact.
+                let n = input.belief_width;
+                let belief = belief.narrow(1, 0, n);
+                let mask = mask.narrow(1, 0, n);
+                let e = self.embed(belief.reshape([rows * n, f]), noise);
+                let e = e.clone().reshape([rows, n, e.dims()[1]]);
+                let mixed = bb.forward(e.clone(), e, mask.clone());
+                rb.forward(robot, mixed.clone(), mixed, mask).0
+            }
+            _ => self.embed(belief.reshape([rows, slots * f]), noise),
+        }
+    }
+
+    fn draw_noise(&self, rng: &mut impl Rng) -> Vec<(Vec<f32>, Vec<f32>)> {
+        self.bayes
+            .iter()
+            .map(|l| {
+                let [i, o] = l.dims();
+                let mut draw =
+                    |n: usize| -> Vec<f32> { (0..n).map(|_| rng.sample(StandardNormal)).collect() };
+                let w = draw(i * o);
+                (w, draw(o))
+            })
+            .collect()
+    }
+
+    fn upload(&self, noise: &WeightNoise, device: &Device) -> Vec<BayesNoise> {
+        self.bayes
+            .iter()
+            .zip(&noise.layers)
+            .map(|(l, (w, b))| {
+                let [i, o] = l.dims();
+                BayesNoise {
+                    weight: tensor(w.clone(), [i, o], device),
+                    bias: tensor(b.clone(), [o], device),
+                }
+            })
+            .collect()
     }
 }
 
@@ -143,6 +292,8 @@ pub struct HhAttnNet {
     human_embed: Mlp,
     hh_attention: MultiHeadAttention,
     rh_attention: AttentionPool,
+    /// The belief-aided kinds' branch (v_RB joins the GRU input).
+    belief: Option<BeliefBranch>,
     gru: GruCell,
 }
 
@@ -171,17 +322,30 @@ pub struct ActorCritic {
 
 impl ActorCritic {
     /// A freshly initialised network for `kind` with `humans` slots (weights from the
-    /// device's seeded generator).
+    /// device's generator; re-seed with [`crate::nn::seeded_init`]). `rho_init`: initial ρ of
+    /// the Bayesian layers.
     pub fn new(
         kind: PolicyKind,
         w: &NetWidths,
         log_std_init: f64,
+        rho_init: f64,
         human_count: usize,
         device: &Device,
     ) -> Self {
         let humans = super::features::slots(human_count);
         let (hh_attn, dsrnn, core_dim, state_dim) = match kind {
-            PolicyKind::GstHhAttn => {
+            PolicyKind::GstHhAttn
+            | PolicyKind::Bndnn
+            | PolicyKind::Bnbrl
+            | PolicyKind::BnbrlPlus => {
+                let belief = kind
+                    .uses_beliefs()
+                    .then(|| BeliefBranch::new(kind, w, humans, rho_init, device));
+                let (gru_in, gru_dim) = if belief.is_some() {
+                    (2 * w.human_embed + w.robot_embed, w.belief_gru_dim)
+                } else {
+                    (w.human_embed + w.robot_embed, w.gru_dim)
+                };
                 let net = HhAttnNet {
                     robot_embed: Mlp::new(
                         &[ROBOT_FEATURES, w.robot_embed],
@@ -209,9 +373,10 @@ impl ActorCritic {
                         w.rh_attn_dim,
                         device,
                     ),
-                    gru: GruCell::new(w.human_embed + w.robot_embed, w.gru_dim, device),
+                    belief,
+                    gru: GruCell::new(gru_in, gru_dim, device),
                 };
-                (Some(net), None, w.gru_dim, w.gru_dim)
+                (Some(net), None, gru_dim, gru_dim)
             }
             PolicyKind::Dsrnn => {
                 let e = w.edge_dim;
@@ -255,9 +420,56 @@ impl ActorCritic {
         self.state_dim
     }
 
-    pub fn forward(&self, input: &SeqInput, state: Tensor<2>) -> SeqOutput {
+    fn belief_branch(&self) -> Option<&BeliefBranch> {
+        self.hh_attn.as_ref().and_then(|n| n.belief.as_ref())
+    }
+
+    /// Whether the network has Bayes-by-Backprop layers (acts under a [`WeightNoise`]).
+    pub fn is_bayesian(&self) -> bool {
+        self.belief_branch().is_some_and(|b| !b.bayes.is_empty())
+    }
+
+    /// A weight sample for the Bayesian layers from `rng` (none for deterministic networks).
+    pub fn draw_weight_noise(&self, rng: &mut impl Rng) -> Option<WeightNoise> {
+        let branch = self.belief_branch().filter(|b| !b.bayes.is_empty())?;
+        Some(WeightNoise {
+            layers: branch.draw_noise(rng),
+        })
+    }
+
+    /// Σ over the Bayesian layers of log q(w | θ) − log p(w) for the sample `noise` (a scalar
+    /// tensor; zero for deterministic networks).
+    pub fn complexity_cost(
+        &self,
+        noise: &WeightNoise,
+        prior: BayesPrior,
+        device: &Device,
+    ) -> Tensor<1> {
+        let mut cost = Tensor::zeros([1], device);
+        if let Some(branch) = self.belief_branch() {
+            for (layer, n) in branch.bayes.iter().zip(branch.upload(noise, device)) {
+                cost = cost + layer.complexity_cost(&n, prior);
+            }
+        }
+        cost
+    }
+
+    /// Action means, values and the final recurrent state of a sequence. Bayesian layers use
+    /// the weight sample `noise`, or their mean weights without one.
+    pub fn forward(
+        &self,
+        input: &SeqInput,
+        state: Tensor<2>,
+        noise: Option<&WeightNoise>,
+    ) -> SeqOutput {
         let (core, state) = match (&self.hh_attn, &self.dsrnn) {
-            (Some(net), _) => net.forward(input, state),
+            (Some(net), _) => {
+                let uploaded = match (noise, net.belief.as_ref()) {
+                    (Some(n), Some(b)) => Some(b.upload(n, &state.device())),
+                    _ => None,
+                };
+                net.forward(input, state, uploaded.as_deref())
+            }
             (_, Some(net)) => net.forward(input, state),
             _ => unreachable!("an actor-critic has one architecture"),
         };
@@ -289,7 +501,12 @@ fn unroll(
 }
 
 impl HhAttnNet {
-    fn forward(&self, input: &SeqInput, state: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+    fn forward(
+        &self,
+        input: &SeqInput,
+        state: Tensor<2>,
+        noise: Option<&[BayesNoise]>,
+    ) -> (Tensor<2>, Tensor<2>) {
         let b = input.envs;
         let robot = self.robot_embed.forward(input.robot.clone()); // [TB, R]
         let humans = self.human_embed.forward(input.human.clone()); // [TB, H, E]
@@ -299,7 +516,13 @@ impl HhAttnNet {
         let (v_rh, _) =
             self.rh_attention
                 .forward(robot.clone(), mixed.clone(), mixed, input.mask.clone());
-        let x = Tensor::cat(vec![v_rh, robot], 1);
+        let x = match &self.belief {
+            Some(branch) => {
+                let v_rb = branch.forward(input, robot.clone(), noise);
+                Tensor::cat(vec![v_rh, robot, v_rb], 1)
+            }
+            None => Tensor::cat(vec![v_rh, robot], 1),
+        };
         unroll(&self.gru, x, state, &input.keep, b)
     }
 }
@@ -368,7 +591,7 @@ mod tests {
     use crate::config::NetConfig;
 
     fn obs(envs: usize, humans: usize, salt: f32) -> Observations {
-        let mut o = Observations::new(envs, humans);
+        let mut o = Observations::new(envs, humans, true);
         for (i, v) in o.robot.iter_mut().enumerate() {
             *v = (i as f32 * 0.3 + salt).sin();
         }
@@ -378,17 +601,38 @@ mod tests {
         for (i, v) in o.id_position.iter_mut().enumerate() {
             *v = (i as f32 * 0.17 + salt).sin() * 2.0;
         }
+        for (i, v) in o.belief.iter_mut().enumerate() {
+            *v = (i as f32 * 0.23 + salt).sin() * 2.0;
+        }
         o.mask.fill(1.0);
         o.id_seen.fill(1.0);
         o.id_seen_before.fill(1.0);
+        o.belief_mask.fill(1.0);
         o
     }
 
+    const ALL_KINDS: [PolicyKind; 5] = [
+        PolicyKind::GstHhAttn,
+        PolicyKind::Dsrnn,
+        PolicyKind::Bndnn,
+        PolicyKind::Bnbrl,
+        PolicyKind::BnbrlPlus,
+    ];
+
     fn run(model: &ActorCritic, steps: &[Observations], device: &Device) -> Vec<f32> {
+        run_with(model, steps, None, device)
+    }
+
+    fn run_with(
+        model: &ActorCritic,
+        steps: &[Observations],
+        noise: Option<&WeightNoise>,
+        device: &Device,
+    ) -> Vec<f32> {
         let refs: Vec<&Observations> = steps.iter().collect();
         let b = steps[0].envs;
         let input = SeqInput::from_observations(&refs, &vec![true; steps.len() * b], device);
-        let out = model.forward(&input, Tensor::zeros([b, model.state_dim()], device));
+        let out = model.forward(&input, Tensor::zeros([b, model.state_dim()], device), noise);
         let mut v = out.mean.into_data().try_to_vec::<f32>().unwrap();
         v.extend(out.value.into_data().try_to_vec::<f32>().unwrap());
         v
@@ -404,7 +648,7 @@ mod tests {
         device.seed(3);
         let w = NetConfig::default().widths();
         for kind in [PolicyKind::GstHhAttn, PolicyKind::Dsrnn] {
-            let model = ActorCritic::new(kind, &w, 0.0, 4, &device);
+            let model = ActorCritic::new(kind, &w, 0.0, -5.0, 4, &device);
             let mut a = obs(2, 4, 0.0);
             a.mask[3] = 0.0;
             a.id_seen[3] = 0.0;
@@ -433,8 +677,8 @@ mod tests {
         let device = Device::flex();
         device.seed(5);
         let w = NetConfig::default().widths();
-        for kind in [PolicyKind::GstHhAttn, PolicyKind::Dsrnn] {
-            let model = ActorCritic::new(kind, &w, 0.0, 3, &device);
+        for kind in ALL_KINDS {
+            let model = ActorCritic::new(kind, &w, 0.0, -5.0, 3, &device);
             let steps = [obs(2, 3, 0.0), obs(2, 3, 1.0), obs(2, 3, 2.0)];
             // Env 1 starts a new episode at step 2.
             let keep = [true, true, true, true, true, false];
@@ -442,6 +686,7 @@ mod tests {
             let whole = model.forward(
                 &SeqInput::from_observations(&refs, &keep, &device),
                 Tensor::zeros([2, model.state_dim()], &device),
+                None,
             );
             let whole_mean = whole.mean.into_data().try_to_vec::<f32>().unwrap();
             let mut state = Tensor::zeros([2, model.state_dim()], &device);
@@ -449,6 +694,7 @@ mod tests {
                 let out = model.forward(
                     &SeqInput::from_observations(&[s], &keep[t * 2..t * 2 + 2], &device),
                     state,
+                    None,
                 );
                 let m = out.mean.into_data().try_to_vec::<f32>().unwrap();
                 assert!(
@@ -461,6 +707,7 @@ mod tests {
             let fresh = model.forward(
                 &SeqInput::from_observations(&[&steps[2]], &[true, true], &device),
                 Tensor::zeros([2, model.state_dim()], &device),
+                None,
             );
             let f = fresh.mean.into_data().try_to_vec::<f32>().unwrap();
             assert!(close(&f[2..4], &whole_mean[10..12]), "{kind:?} reset");
@@ -472,7 +719,7 @@ mod tests {
         let device = Device::flex();
         device.seed(9);
         let w = NetConfig::default().widths();
-        let model = ActorCritic::new(PolicyKind::GstHhAttn, &w, 0.0, 5, &device);
+        let model = ActorCritic::new(PolicyKind::GstHhAttn, &w, 0.0, -5.0, 5, &device);
         let mut steps = [obs(3, 5, 0.0), obs(3, 5, 1.0)];
         // At most 3 detected humans anywhere: slots 3 and 4 are masked in every row.
         for o in &mut steps {
@@ -490,13 +737,13 @@ mod tests {
         let full = SeqInput::build(&refs, &keep, &device, false);
         let zeros = || Tensor::zeros([3, model.state_dim()], &device);
         let a = model
-            .forward(&cut, zeros())
+            .forward(&cut, zeros(), None)
             .mean
             .into_data()
             .try_to_vec::<f32>()
             .unwrap();
         let b = model
-            .forward(&full, zeros())
+            .forward(&full, zeros(), None)
             .mean
             .into_data()
             .try_to_vec::<f32>()
@@ -515,9 +762,74 @@ mod tests {
             PolicyKind::GstHhAttn,
             &cfg.widths(),
             0.0,
+            -5.0,
             20,
             &device,
         ));
         assert!((1_500_000..3_500_000).contains(&n), "{n}");
+    }
+
+    #[test]
+    fn a_masked_belief_changes_nothing_in_the_attention_kinds() {
+        let device = Device::flex();
+        device.seed(4);
+        let w = NetConfig::default().widths();
+        for kind in [PolicyKind::Bndnn, PolicyKind::BnbrlPlus] {
+            let model = ActorCritic::new(kind, &w, 0.0, -3.0, 4, &device);
+            let noise = model.draw_weight_noise(&mut crate::sim::seeds::rng_from(1, 1));
+            // The last belief slot is empty in both rows (so it is also cut away).
+            let mut a = obs(2, 4, 0.0);
+            a.belief_mask[3] = 0.0;
+            a.belief_mask[7] = 0.0;
+            let mut b = a.clone();
+            for v in &mut b.belief[3 * BELIEF_FEATURES..4 * BELIEF_FEATURES] {
+                *v += 5.0;
+            }
+            let ra = run_with(&model, &[a.clone()], noise.as_ref(), &device);
+            let rb = run_with(&model, &[b], noise.as_ref(), &device);
+            assert!(close(&ra, &rb), "{kind:?}: masked belief leaked");
+            let mut c = a.clone();
+            for v in &mut c.belief[..BELIEF_FEATURES] {
+                *v += 1.0;
+            }
+            assert!(
+                !close(&ra, &run_with(&model, &[c], noise.as_ref(), &device)),
+                "{kind:?}: a present belief must matter"
+            );
+        }
+    }
+
+    #[test]
+    fn bayesian_kinds_act_on_their_mean_weights_without_noise_and_differ_under_a_sample() {
+        let device = Device::flex();
+        device.seed(6);
+        let w = NetConfig::default().widths();
+        for kind in [PolicyKind::Bnbrl, PolicyKind::BnbrlPlus] {
+            let model = ActorCritic::new(kind, &w, 0.0, -1.0, 3, &device);
+            assert!(model.is_bayesian());
+            let o = [obs(2, 3, 0.5)];
+            let sample = model
+                .draw_weight_noise(&mut crate::sim::seeds::rng_from(2, 0))
+                .unwrap();
+            let zero = WeightNoise {
+                layers: sample
+                    .layers
+                    .iter()
+                    .map(|(w, b)| (vec![0.0; w.len()], vec![0.0; b.len()]))
+                    .collect(),
+            };
+            let mean = run(&model, &o, &device);
+            assert!(close(&mean, &run_with(&model, &o, Some(&zero), &device)));
+            let sampled = run_with(&model, &o, Some(&sample), &device);
+            assert!(!close(&mean, &sampled), "{kind:?}");
+            assert_eq!(sampled, run_with(&model, &o, Some(&sample), &device));
+        }
+        let bndnn = ActorCritic::new(PolicyKind::Bndnn, &w, 0.0, -1.0, 3, &device);
+        assert!(!bndnn.is_bayesian());
+        assert!(
+            bndnn
+                .draw_weight_noise(&mut crate::sim::seeds::rng_from(2, 0))
+                .is_none()
+        );
     }
 }

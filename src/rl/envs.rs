@@ -13,8 +13,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::{Config, RewardConfig, Scenario};
 use crate::policy::Observation;
-use crate::policy::features::{ObservationBuilder, Observations};
-use crate::predict::{HORIZON, Predictor};
+use crate::policy::features::{ObservationBuilder, Observations, builder_for};
+use crate::predict::HORIZON;
 use crate::rl::reward::{self, StepFacts};
 use crate::sensor::{Lidar, Scan};
 use crate::sim::seeds::{SeedPurpose, episode_seed};
@@ -72,9 +72,10 @@ pub struct TrainEnvs {
 }
 
 impl TrainEnvs {
-    pub fn new(config: &Config, predictor: Option<Box<dyn Predictor>>) -> Result<Self> {
+    /// The environments of `config.train`, observed as `config.policy.kind` observes (its
+    /// predictor, and belief trackers for the belief-aided kinds).
+    pub fn new(config: &Config) -> Result<Self> {
         let n = config.train.envs;
-        let h = config.sim.human_count;
         let envs = (0..n)
             .map(|_| Env {
                 world: World::new(&config.sim),
@@ -93,11 +94,12 @@ impl TrainEnvs {
             .num_threads(config.train.threads)
             .build()
             .context("cannot start the environment thread pool")?;
+        let builder = builder_for(config, n)?;
         Ok(TrainEnvs {
             envs,
-            builder: ObservationBuilder::new(n, h, predictor),
-            obs: Observations::new(n, h),
-            final_obs: Observations::new(n, h),
+            obs: builder.observations(n),
+            final_obs: builder.observations(n),
+            builder,
             reward: config.reward.clone(),
             base_seed: config.train.seed,
             pool,
@@ -151,7 +153,7 @@ impl TrainEnvs {
                     "the checkpoint's episode of environment {e} ends before its recorded actions do"
                 );
                 env.lidar.scan(&env.world, &mut env.scan);
-                self.builder.push(e, &env.scan);
+                self.builder.push(e, &env.scan, &env.world.robot);
             }
         }
         self.builder.predict_all()?;
@@ -175,7 +177,7 @@ impl TrainEnvs {
         };
         env.world.reset(seed);
         env.lidar.scan(&env.world, &mut env.scan);
-        self.builder.reset_env(e, &env.scan);
+        self.builder.reset_env(e, &env.scan, &env.world.robot);
     }
 
     /// Applies `actions` (`[E, 2]`) to every environment, computes rewards, and resets the
@@ -194,7 +196,7 @@ impl TrainEnvs {
         });
         self.sim_seconds += started.elapsed().as_secs_f64();
         for (e, env) in self.envs.iter().enumerate() {
-            self.builder.push(e, &env.scan);
+            self.builder.push(e, &env.scan, &env.world.robot);
         }
         let started = std::time::Instant::now();
         self.builder.predict_all()?;
@@ -224,6 +226,16 @@ impl TrainEnvs {
             } else {
                 0.0
             };
+            // R_bel: every believed trajectory of the new observation (belief-aided kinds).
+            let discount = self.builder.belief_discount();
+            let belief_penalty = reward::belief_penalty(
+                &self.reward,
+                robot,
+                self.builder.beliefs(e).map(|b| {
+                    let traj = b.trajectory.map(|p| [p.x as f32, p.y as f32]);
+                    (traj, b.weight(discount))
+                }),
+            );
             let r = reward::reward(
                 &self.reward,
                 &StepFacts {
@@ -232,7 +244,7 @@ impl TrainEnvs {
                     goal_distance_before: env.goal_distance_before,
                     goal_distance_after: robot.distance(env.world.robot.goal),
                     prediction_penalty: penalty,
-                    belief_penalty: 0.0, // beliefs join the observations with issue 5
+                    belief_penalty,
                 },
             );
             out.rewards.push(r as f32);
@@ -274,8 +286,7 @@ mod tests {
     }
 
     fn envs(c: &Config) -> TrainEnvs {
-        let p = crate::predict::build(&c.predictor).unwrap();
-        let mut e = TrainEnvs::new(c, Some(p)).unwrap();
+        let mut e = TrainEnvs::new(c).unwrap();
         e.reset_all().unwrap();
         e
     }

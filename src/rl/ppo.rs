@@ -9,10 +9,11 @@ use rand_chacha::ChaCha8Rng;
 use std::time::Instant;
 
 use crate::config::TrainConfig;
+use crate::nn::bayes::BayesPrior;
 use crate::nn::{gaussian_entropy, gaussian_log_prob, tensor};
 use crate::policy::features::Observations;
 use crate::policy::learned::{Agent, Decision};
-use crate::policy::net::{ACTION_DIM, ActorCritic, SeqInput};
+use crate::policy::net::{ACTION_DIM, ActorCritic, SeqInput, WeightNoise};
 use crate::rl::envs::{EpisodeEnd, StepResult, TrainEnvs};
 
 /// One rollout of T steps of E environments; arrays are `[T·E]`, t-major.
@@ -33,6 +34,8 @@ pub struct Rollout {
     pub start_state: Vec<f32>,
     /// `[E]` values of the observation after the last step.
     pub last_values: Vec<f32>,
+    /// The weight sample the Bayesian layers acted with (the update evaluates under it).
+    pub weight_noise: Option<WeightNoise>,
 }
 
 impl Rollout {
@@ -49,6 +52,7 @@ impl Rollout {
             dones: Vec::new(),
             start_state: Vec::new(),
             last_values: Vec::new(),
+            weight_noise: None,
         }
     }
 
@@ -71,6 +75,7 @@ impl Rollout {
     ) -> anyhow::Result<()> {
         let n = envs.len();
         self.clear(agent.state());
+        self.weight_noise = agent.weight_noise().cloned();
         let mut decision = Decision::default();
         let mut step = StepResult::default();
         for _ in 0..steps {
@@ -197,6 +202,25 @@ pub struct UpdateStats {
     pub approx_kl: f64,
     pub clipfrac: f64,
     pub explained_variance: f64,
+    /// Complexity cost log q(w) − log p(w) of the rollout's weight sample (0 without
+    /// Bayesian layers).
+    pub kl_bnn: f64,
+}
+
+/// The Bayes-by-Backprop complexity cost term of the PPO loss.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ComplexityTerm {
+    pub prior: BayesPrior,
+    pub coef: f64,
+}
+
+impl ComplexityTerm {
+    pub fn from_config(c: &crate::config::BayesConfig) -> Self {
+        ComplexityTerm {
+            prior: BayesPrior::from_config(c),
+            coef: c.kl_coef,
+        }
+    }
 }
 
 /// The minibatch's tensors, gathered from the rollout for envs `idx`.
@@ -221,7 +245,7 @@ fn gather(
     let (t, e, b) = (r.steps, r.envs, idx.len());
     let mut steps = Vec::with_capacity(t);
     for o in &r.obs {
-        let mut sub = Observations::new(b, o.humans);
+        let mut sub = o.like(b);
         for (j, &i) in idx.iter().enumerate() {
             sub.copy_env_from(j, o, i);
         }
@@ -269,6 +293,7 @@ pub fn update(
     rollout: &Rollout,
     cfg: &TrainConfig,
     lr: f64,
+    complexity: ComplexityTerm,
     shuffle: &mut ChaCha8Rng,
     device: &Device,
 ) -> anyhow::Result<(ActorCritic, UpdateStats)> {
@@ -294,7 +319,8 @@ pub fn update(
         order.shuffle(shuffle);
         for idx in order.chunks(per_batch) {
             let mb = gather(rollout, idx, &adv, &ret, state_dim, device);
-            let out = model.forward(&mb.input, mb.state);
+            let noise = rollout.weight_noise.as_ref();
+            let out = model.forward(&mb.input, mb.state, noise);
             let log_std = model.log_std.val();
             let new_log_probs = gaussian_log_prob(out.mean, log_std.clone(), mb.actions);
             let log_ratio = new_log_probs - mb.old_log_probs;
@@ -310,8 +336,13 @@ pub fn update(
                 unclipped.mean() * 0.5
             };
             let entropy = gaussian_entropy(log_std);
-            let loss = policy_loss.clone() + value_loss.clone() * cfg.value_coef
+            let mut loss = policy_loss.clone() + value_loss.clone() * cfg.value_coef
                 - entropy.clone() * cfg.entropy_coef;
+            if let Some(n) = noise {
+                let cost = model.complexity_cost(n, complexity.prior, device);
+                sums.kl_bnn += f64::from(cost.clone().into_scalar::<f32>());
+                loss = loss + cost * complexity.coef;
+            }
             let loss_value = loss.clone().into_scalar::<f32>();
             anyhow::ensure!(
                 loss_value.is_finite(),
@@ -345,6 +376,7 @@ pub fn update(
         approx_kl: sums.approx_kl / count,
         clipfrac: sums.clipfrac / count,
         explained_variance: explained_variance(&rollout.values, &ret),
+        kl_bnn: sums.kl_bnn / count,
     };
     Ok((model, stats))
 }
@@ -423,7 +455,7 @@ mod tests {
             crate::rl::train::tests::tiny_config(dir.path(), crate::config::PolicyKind::Dsrnn);
         c.train.rollout = 3;
         let device = Device::flex();
-        let mut envs = crate::rl::envs::TrainEnvs::new(&c, None).unwrap();
+        let mut envs = crate::rl::envs::TrainEnvs::new(&c).unwrap();
         envs.reset_all().unwrap();
         let n = envs.len();
         let model = crate::rl::train::new_model(&c, &device);
@@ -454,6 +486,7 @@ mod tests {
             &r,
             &c.train,
             1e-3,
+            ComplexityTerm::from_config(&c.policy.bayes),
             &mut crate::sim::seeds::rng_from(1, 1),
             &ad,
         )
@@ -466,5 +499,65 @@ mod tests {
         let r = [1.0, 2.0, 3.0];
         assert!((explained_variance(&r, &r) - 1.0).abs() < 1e-12);
         assert!(explained_variance(&[0.0; 3], &r) < 1e-9);
+    }
+
+    #[test]
+    fn the_update_recomputes_the_stored_log_probs_under_the_rollouts_weight_sample() {
+        use crate::config::PolicyKind;
+        for kind in [PolicyKind::Bnbrl, PolicyKind::BnbrlPlus] {
+            let dir = tempfile::tempdir().unwrap();
+            let mut c = crate::rl::train::tests::tiny_config(dir.path(), kind);
+            c.policy.bayes.rho_init = -1.0; // noise large enough to matter
+            let device = Device::flex();
+            let mut envs = crate::rl::envs::TrainEnvs::new(&c).unwrap();
+            envs.reset_all().unwrap();
+            let n = envs.len();
+            let model = crate::rl::train::new_model(&c, &device);
+            let sample = model.draw_weight_noise(&mut crate::sim::seeds::rng_from(3, 0));
+            let mut agent = Agent::new(model.clone(), device.clone(), n);
+            agent.set_weight_noise(sample.clone());
+            let mut r = Rollout::new(n);
+            let (mut keep, mut ended, mut acting) = (vec![false; n], Vec::new(), 0.0);
+            let mut action_rng = crate::sim::seeds::rng_from(4, 0);
+            r.collect(
+                6,
+                &mut envs,
+                &mut agent,
+                &mut keep,
+                Some(&mut action_rng),
+                0.99,
+                &mut ended,
+                &mut acting,
+            )
+            .unwrap();
+            assert_eq!(
+                r.weight_noise, sample,
+                "the rollout keeps its weight sample"
+            );
+            // What the update computes for the whole batch before any optimizer step.
+            let idx: Vec<usize> = (0..n).collect();
+            let zeros = vec![0.0; r.rewards.len()];
+            let log_probs = |noise: Option<&WeightNoise>| -> Vec<f32> {
+                let mb = gather(&r, &idx, &zeros, &zeros, model.state_dim(), &device);
+                let out = model.forward(&mb.input, mb.state, noise);
+                gaussian_log_prob(out.mean, model.log_std.val(), mb.actions)
+                    .into_data()
+                    .try_to_vec::<f32>()
+                    .unwrap()
+            };
+            let max_diff = |a: &[f32]| {
+                a.iter()
+                    .zip(&r.log_probs)
+                    .map(|(x, y)| (x - y).abs())
+                    .fold(0.0f32, f32::max)
+            };
+            assert!(
+                max_diff(&log_probs(r.weight_noise.as_ref())) < 1e-4,
+                "{kind:?}"
+            );
+            // Another sample (what resampling between acting and updating would give) does not.
+            let other = model.draw_weight_noise(&mut crate::sim::seeds::rng_from(5, 0));
+            assert!(max_diff(&log_probs(other.as_ref())) > 1e-3, "{kind:?}");
+        }
     }
 }

@@ -28,7 +28,6 @@ use serde::{Deserialize, Serialize};
 use super::envs::{EnvSnapshot, EpisodeEnd, TrainEnvs};
 use super::ppo::{self, Rollout, UpdateStats};
 use crate::config::Config;
-use crate::policy::features::predictor_for;
 use crate::policy::learned::Agent;
 use crate::policy::net::ActorCritic;
 use crate::sim::Outcome;
@@ -38,6 +37,7 @@ use crate::sim::seeds::{mix64, rng_from};
 const RECENT_EPISODES: usize = 100;
 const ACTION_NOISE_TAG: u64 = 0x6163_7469_6f6e;
 const SHUFFLE_TAG: u64 = 0x7368_7566_666c;
+const WEIGHT_NOISE_TAG: u64 = 0x7765_6967_6874;
 
 /// Result of one validation run.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -171,6 +171,7 @@ pub fn new_model(config: &Config, device: &Device) -> ActorCritic {
             config.policy.kind,
             &config.policy.net.widths(),
             config.policy.net.log_std_init,
+            config.policy.bayes.rho_init,
             config.sim.human_count,
             device,
         ),
@@ -251,7 +252,7 @@ fn append_row<T: Serialize>(path: &Path, row: &T) -> Result<()> {
 pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
     anyhow::ensure!(
         config.policy.kind.is_learned(),
-        "policy.kind = \"{}\" is not a trainable network (choose gst_hh_attn or dsrnn)",
+        "policy.kind = \"{}\" is not a trainable network (choose dsrnn, gst_hh_attn, bndnn, bnbrl or bnbrl_plus)",
         config.policy.kind.name()
     );
     let t = &config.train;
@@ -269,7 +270,7 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
             burn::grad_clipping::GradientClippingConfig::Norm(t.max_grad_norm as f32),
         ))
         .init();
-    let mut envs = TrainEnvs::new(config, predictor_for(config)?)?;
+    let mut envs = TrainEnvs::new(config)?;
     let n = envs.len();
     // Acting (16 samples per call) and validation run on the CPU whatever trains the network.
     let cpu = Device::flex();
@@ -387,6 +388,7 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
         Ok(())
     };
 
+    let complexity = ppo::ComplexityTerm::from_config(&config.policy.bayes);
     let steps_at_start = state.global_step;
     let mut rollout = Rollout::new(n);
     let mut ended = Vec::new();
@@ -405,6 +407,12 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
         let update = state.update;
         agent.model = for_acting(&model);
         agent.refresh_log_std();
+        // Bayesian layers: one weight sample per `noise_every` updates, a function of the
+        // seed and the update index (so a resumed run draws the same samples).
+        let sample = (update / config.policy.bayes.noise_every) as u64;
+        let mut weight_rng = rng_from(mix64(t.seed ^ WEIGHT_NOISE_TAG), sample);
+        let weight_noise = agent.model.draw_weight_noise(&mut weight_rng);
+        agent.set_weight_noise(weight_noise);
         let mut noise = rng_from(mix64(t.seed ^ ACTION_NOISE_TAG), update as u64);
         ended.clear();
         rollout.collect(
@@ -430,15 +438,22 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
         };
         let mut shuffle = rng_from(mix64(t.seed ^ SHUFFLE_TAG), update as u64);
         let updating = Instant::now();
-        let (next, stats): (ActorCritic, UpdateStats) =
-            ppo::update(model, &mut optim, &rollout, t, lr, &mut shuffle, &device).with_context(
-                || {
-                    format!(
-                        "update {update}: the last good checkpoint is in {}",
-                        dir.join("checkpoint").display()
-                    )
-                },
-            )?;
+        let (next, stats): (ActorCritic, UpdateStats) = ppo::update(
+            model,
+            &mut optim,
+            &rollout,
+            t,
+            lr,
+            complexity,
+            &mut shuffle,
+            &device,
+        )
+        .with_context(|| {
+            format!(
+                "update {update}: the last good checkpoint is in {}",
+                dir.join("checkpoint").display()
+            )
+        })?;
         model = next;
         profile.update_s += updating.elapsed().as_secs_f64();
         state.update += 1;
@@ -465,7 +480,7 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
                 clipfrac: stats.clipfrac,
                 explained_variance: stats.explained_variance,
                 learning_rate: lr,
-                kl_bnn: 0.0,
+                kl_bnn: stats.kl_bnn,
             },
         )?;
         bar.set_position(state.global_step);
@@ -539,6 +554,7 @@ pub(crate) mod tests {
             (Some(8), Some(8), Some(2), Some(8));
         (n.robot_embed, n.gru_dim, n.head_hidden, n.edge_dim) =
             (Some(8), Some(8), Some(8), Some(8));
+        n.belief_gru_dim = Some(8);
         c.predictor.kind = PredictorKind::ConstVel;
         c.train.envs = 4;
         c.train.rollout = 6;
@@ -560,7 +576,8 @@ pub(crate) mod tests {
         let model = load_model(config, path, &device).unwrap();
         let mut steps = Vec::new();
         for t in 0..3 {
-            let mut o = Observations::new(2, config.sim.human_count);
+            let mut o =
+                Observations::new(2, config.sim.human_count, config.policy.kind.uses_beliefs());
             for (i, v) in o.robot.iter_mut().enumerate() {
                 *v = ((i + 7 * t) as f32 * 0.7).sin();
             }
@@ -574,7 +591,7 @@ pub(crate) mod tests {
         }
         let refs: Vec<&Observations> = steps.iter().collect();
         let input = SeqInput::from_observations(&refs, &[true; 6], &device);
-        let out = model.forward(&input, Tensor::zeros([2, model.state_dim()], &device));
+        let out = model.forward(&input, Tensor::zeros([2, model.state_dim()], &device), None);
         let mut v = out.mean.into_data().try_to_vec::<f32>().unwrap();
         v.extend(out.value.into_data().try_to_vec::<f32>().unwrap());
         v.extend(model.log_std.val().into_data().try_to_vec::<f32>().unwrap());
@@ -592,7 +609,11 @@ pub(crate) mod tests {
 
     #[test]
     fn resumed_training_equals_an_uninterrupted_run() {
-        for kind in [PolicyKind::GstHhAttn, PolicyKind::Dsrnn] {
+        for kind in [
+            PolicyKind::GstHhAttn,
+            PolicyKind::Dsrnn,
+            PolicyKind::BnbrlPlus,
+        ] {
             let dir = tempfile::tempdir().unwrap();
             let whole = tiny_config(&dir.path().join("whole"), kind);
             let out = train(&whole, opts(false, None)).unwrap();
