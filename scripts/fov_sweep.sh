@@ -1,37 +1,116 @@
 #!/usr/bin/env bash
-# FoV sweep (the seed's Fig. 2): evaluates every policy at FoV 270, 240, 210, 180, 150, 120 on
-# the 500 test episodes and writes one row per policy × FoV to results/fov_sweep.csv.
+# FoV sweep (the seed's Fig. 2) and blink table (Table I): evaluates every policy at FoV 270,
+# 240, 210, 180, 150, 120 on the 500 test episodes and writes one row per policy × FoV to
+# results/fov_sweep.csv; with --blink also every policy in the blink scenario at 270° (Δ columns
+# against its standard row) to results/blink.csv. Learned policies use their shipped models in
+# models/KIND (trained at 270°) unless --train-per-fov is given.
 #
-#   scripts/fov_sweep.sh [--episodes N] [--out results/fov_sweep.csv] [--policies "orca ..."]
+#   scripts/fov_sweep.sh [options]
+#     --episodes N        test episodes per evaluation (default 500)
+#     --policies "..."    default: orca dsrnn gst_hh_attn bndnn bnbrl bnbrl_plus
+#     --fovs "..."        default: 270 240 210 180 150 120
+#     --jobs N            evaluations run in parallel (default: number of cores)
+#     --blink             also write the blink table
+#     --out CSV           sweep CSV (default results/fov_sweep.csv); the blink CSV goes beside it
+#     --train-per-fov     first train one model per learned policy and FoV (runs/sweep/KIND_fovF,
+#                         --steps N each, default the config's train.total_steps), then evaluate those
+#     --steps N           training steps per model with --train-per-fov
+#     --list              print one command per independent job (for GNU parallel or a cluster
+#                         scheduler) and exit; run them anywhere, then `--merge`
+#     --merge             only merge the per-job CSVs of a previous run into the output CSVs
 #
-# Each (policy, FoV) evaluation is an independent `bnbrl eval` call appending one row, so the
-# sweep can be split across machines (see README, "FoV sweep").
-# Policies available so far: orca (the learned ones join as their issues land).
+# Every job writes its own CSV under <out>.parts/ (policy_fovF.csv, policy_blink.csv); the
+# final CSVs are these concatenated in table order, so jobs may finish in any order.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 episodes=500
 out=results/fov_sweep.csv
-policies="orca"
+policies="orca dsrnn gst_hh_attn bndnn bnbrl bnbrl_plus"
 fovs="270 240 210 180 150 120"
+jobs=$(nproc 2>/dev/null || echo 2)
+blink=0
+train_per_fov=0
+steps=""
+mode=run
 while [ $# -gt 0 ]; do
   case "$1" in
     --episodes) episodes="$2"; shift 2 ;;
     --out) out="$2"; shift 2 ;;
     --policies) policies="$2"; shift 2 ;;
     --fovs) fovs="$2"; shift 2 ;;
-    -h|--help) sed -n '2,10p' "$0"; exit 0 ;;
+    --jobs) jobs="$2"; shift 2 ;;
+    --blink) blink=1; shift ;;
+    --train-per-fov) train_per_fov=1; shift ;;
+    --steps) steps="$2"; shift 2 ;;
+    --list) mode=list; shift ;;
+    --merge) mode=merge; shift ;;
+    -h|--help) sed -n '2,24p' "$0"; exit 0 ;;
     *) echo "unknown option: $1 (see --help)" >&2; exit 2 ;;
   esac
 done
 
-cargo build --release --quiet
 bin=target/release/bnbrl
-mkdir -p "$(dirname "$out")"
-rm -f "$out"
-for policy in $policies; do
-  for fov in $fovs; do
-    "$bin" eval --policy "$policy" --fov "$fov" --episodes "$episodes" --quiet --csv "$out" --append
+parts="${out%.csv}.parts"
+blink_out="$(dirname "$out")/blink.csv"
+# One evaluation thread per job when jobs share the machine.
+threads=$(( jobs > 1 ? 1 : 0 ))
+
+learned() { [ "$1" != orca ]; }
+
+# The commands of every independent job, one per line.
+job_commands() {
+  for policy in $policies; do
+    for fov in $fovs; do
+      local net=()
+      if learned "$policy" && [ "$train_per_fov" = 1 ]; then
+        local run="runs/sweep/${policy}_fov${fov}"
+        local train="$bin train --config configs/$policy.toml --fov $fov --out $run --quiet"
+        [ -n "$steps" ] && train="$train --steps $steps"
+        # Resumes a run that was stopped, so a rescheduled job continues where it left off.
+        echo "if [ -f $run/checkpoint/state.bin ]; then $train --resume; else $train; fi && $bin eval --checkpoint $run --fov $fov --episodes $episodes --threads $threads --quiet --csv $parts/${policy}_fov${fov}.csv"
+      else
+        echo "$bin eval --policy $policy --fov $fov --episodes $episodes --threads $threads --quiet --csv $parts/${policy}_fov${fov}.csv"
+      fi
+    done
+    if [ "$blink" = 1 ]; then
+      echo "$bin eval --policy $policy --fov 270 --scenario blink --episodes $episodes --threads $threads --quiet --csv $parts/${policy}_blink.csv"
+    fi
   done
-done
-echo "wrote $out"
+}
+
+merge() {
+  mkdir -p "$(dirname "$out")"
+  local first=1
+  : > "$out"
+  for policy in $policies; do
+    for fov in $fovs; do
+      local part="$parts/${policy}_fov${fov}.csv"
+      [ -f "$part" ] || { echo "missing $part (run its job first)" >&2; exit 1; }
+      if [ $first = 1 ]; then cat "$part" >> "$out"; first=0; else tail -n +2 "$part" >> "$out"; fi
+    done
+  done
+  echo "wrote $out"
+  if [ "$blink" = 1 ]; then
+    first=1
+    : > "$blink_out"
+    for policy in $policies; do
+      local part="$parts/${policy}_blink.csv"
+      [ -f "$part" ] || { echo "missing $part (run its job first)" >&2; exit 1; }
+      # Keep the header and the blink row (the standard row is its Δ reference).
+      if [ $first = 1 ]; then head -n 1 "$part" >> "$blink_out"; first=0; fi
+      grep ',blink,' "$part" >> "$blink_out"
+    done
+    echo "wrote $blink_out"
+  fi
+}
+
+case "$mode" in
+  list) job_commands; exit 0 ;;
+  merge) merge; exit 0 ;;
+esac
+
+cargo build --release --quiet
+mkdir -p "$parts"
+job_commands | xargs -P "$jobs" -I{} bash -c '{}'
+merge

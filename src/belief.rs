@@ -106,6 +106,11 @@ impl BeliefTracker {
         self.beliefs.iter().flatten()
     }
 
+    /// Whether some belief has the two steps of history its re-prediction needs.
+    pub fn has_ready_beliefs(&self) -> bool {
+        self.beliefs().any(|b| b.history_len() >= 2)
+    }
+
     /// Updates the beliefs with the scan at t, then records the trajectories predicted at t
     /// for the detected humans (`predicted(id)`: positions at t + 1 … t + K, if predicted).
     /// Equivalent to [`BeliefTracker::observe`] followed by [`BeliefTracker::record_tracks`].

@@ -24,12 +24,14 @@ pub struct Cli {
 
 #[derive(Debug, Subcommand)]
 pub enum Command {
-    /// Train a learned policy (gst_hh_attn, dsrnn) with recurrent PPO.
+    /// Train a learned policy (dsrnn, gst_hh_attn, bndnn, bnbrl, bnbrl_plus) with recurrent PPO.
     Train(TrainArgs),
     /// Evaluate a policy on the fixed test episodes and print (and optionally save) its metrics.
     Eval(EvalArgs),
     /// Draw one recorded episode (from `eval --record DIR`) as an SVG.
     Render(RenderArgs),
+    /// Draw the FoV sweep (SR, NT, PL, ITR against FoV) and the blink comparison as SVGs.
+    Plot(PlotArgs),
     /// Trajectory predictor: collect windows, train GST, evaluate against constant velocity.
     Predictor {
         #[command(subcommand)]
@@ -102,6 +104,10 @@ pub struct TrainArgs {
     /// Stop (with a checkpoint) after this many updates in this invocation.
     #[arg(long, value_name = "N")]
     pub max_updates: Option<usize>,
+    /// Sensor field of view in degrees, 0 to 360 (overrides sensor.fov_deg; e.g. one model
+    /// per FoV of the sweep).
+    #[arg(long, value_name = "DEG", allow_negative_numbers = true)]
+    pub fov: Option<f64>,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -115,7 +121,9 @@ pub struct EvalArgs {
     /// A folder written by `bnbrl train` (config.toml + model.bpk): evaluates that network.
     #[arg(long, value_name = "DIR")]
     pub checkpoint: Option<PathBuf>,
-    /// Policy to evaluate (overrides policy.kind).
+    /// Policy to evaluate (overrides policy.kind). A learned kind without --checkpoint
+    /// evaluates its shipped model in models/KIND; with no policy, config or checkpoint at
+    /// all, the shipped bnbrl_plus is evaluated.
     #[arg(long, value_enum)]
     pub policy: Option<PolicyKind>,
     /// `standard`, or `blink` (intermittent sensor loss; also runs standard for the Δ columns).
@@ -156,6 +164,19 @@ fn parse_eval_weights(s: &str) -> Result<crate::config::EvalWeights, String> {
 }
 
 #[derive(Debug, Args)]
+pub struct PlotArgs {
+    /// FoV sweep CSV (scripts/fov_sweep.sh writes results/fov_sweep.csv).
+    #[arg(long, value_name = "CSV")]
+    pub sweep: Option<PathBuf>,
+    /// Blink CSV with Δ columns (scripts/fov_sweep.sh --blink writes results/blink.csv).
+    #[arg(long, value_name = "CSV")]
+    pub blink: Option<PathBuf>,
+    /// Folder for fov_sweep.svg and blink.svg.
+    #[arg(long, value_name = "DIR", default_value = "results/figures")]
+    pub out: PathBuf,
+}
+
+#[derive(Debug, Args)]
 pub struct RenderArgs {
     /// An episode CSV written by `eval --record DIR` (DIR/episode_0000.csv, …).
     pub episode: PathBuf,
@@ -185,18 +206,54 @@ pub fn run() -> Result<()> {
         Command::Train(args) => run_train(&args),
         Command::Eval(args) => run_eval(&args),
         Command::Render(args) => run_render(&args),
+        Command::Plot(args) => run_plot(&args),
         Command::Predictor { action } => run_predictor(&action),
     }
 }
 
+/// Where the shipped trained model of `kind` lives (relative to the working directory, like
+/// the GST weights).
+pub fn shipped_model_dir(kind: PolicyKind) -> PathBuf {
+    Path::new("models").join(kind.name())
+}
+
+/// The network folder an evaluation uses: `--checkpoint`, else the shipped model of the
+/// learned policy asked for (`--policy`, the config's `policy.kind`, or — with no policy, config
+/// or checkpoint at all — the seed's method, `bnbrl_plus`); none for ORCA.
+fn network_dir(args: &EvalArgs) -> Result<Option<PathBuf>> {
+    if let Some(dir) = &args.checkpoint {
+        return Ok(Some(dir.clone()));
+    }
+    let kind = match (args.policy, &args.config) {
+        (Some(kind), _) => kind,
+        (None, Some(path)) => Config::load(path)?.policy.kind,
+        (None, None) => PolicyKind::BnbrlPlus,
+    };
+    if !kind.is_learned() {
+        return Ok(None);
+    }
+    let dir = shipped_model_dir(kind);
+    anyhow::ensure!(
+        dir.join("config.toml").exists(),
+        "policy `{}` is a trained network and no shipped model is at {} (run from the \
+         repository root): evaluate a run of yours with `--checkpoint DIR` (a folder written by \
+         `bnbrl train`), or pick `--policy orca`",
+        kind.name(),
+        dir.display()
+    );
+    Ok(Some(dir))
+}
+
 /// Loads the config file (or the defaults), applies the command-line overrides and validates
-/// the result once. A violation names the flag when a flag set the value.
-pub fn resolve_eval_config(args: &EvalArgs) -> Result<Config> {
+/// the result once. A violation names the flag when a flag set the value. Also returns the
+/// folder of the network to evaluate ([`network_dir`]).
+pub fn resolve_eval_config(args: &EvalArgs) -> Result<(Config, Option<PathBuf>)> {
     let (mut config, origin) = match &args.config {
         Some(path) => (Config::load(path)?, path.display().to_string()),
         None => (Config::default(), "built-in defaults".to_string()),
     };
-    if let Some(dir) = &args.checkpoint {
+    let network = network_dir(args)?;
+    if let Some(dir) = &network {
         let run = checkpoint_config(dir)?;
         if args.config.is_none() {
             // The run's own settings (sim, sensor, predictor) are the evaluation's defaults.
@@ -252,7 +309,7 @@ pub fn resolve_eval_config(args: &EvalArgs) -> Result<Config> {
         flags.push(("eval.threads", "--threads"));
     }
     validate_with_flags(&config, &origin, &flags)?;
-    Ok(config)
+    Ok((config, network))
 }
 
 /// Validates a config whose values came from `origin` (a file or the defaults) and from
@@ -302,6 +359,10 @@ fn run_train(args: &TrainArgs) -> Result<()> {
     if let Some(steps) = args.steps {
         config.train.total_steps = steps;
         flags.push(("train.total_steps", "--steps"));
+    }
+    if let Some(fov) = args.fov {
+        config.sensor.fov_deg = fov;
+        flags.push(("sensor.fov_deg", "--fov"));
     }
     validate_with_flags(&config, &args.config.display().to_string(), &flags)?;
     let mut val_config = config.clone();
@@ -369,8 +430,8 @@ fn run_train(args: &TrainArgs) -> Result<()> {
 }
 
 fn run_eval(args: &EvalArgs) -> Result<()> {
-    let config = resolve_eval_config(args)?;
-    let network = match &args.checkpoint {
+    let (config, network_dir) = resolve_eval_config(args)?;
+    let network = match &network_dir {
         Some(dir) => Some(crate::rl::train::load_model(
             &config,
             &dir.join("model.bpk"),
@@ -622,6 +683,26 @@ fn run_predictor(action: &PredictorCommand) -> Result<()> {
     Ok(())
 }
 
+fn run_plot(args: &PlotArgs) -> Result<()> {
+    anyhow::ensure!(
+        args.sweep.is_some() || args.blink.is_some(),
+        "nothing to plot: give --sweep CSV and/or --blink CSV"
+    );
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create {}", args.out.display()))?;
+    if let Some(path) = &args.sweep {
+        let out = args.out.join("fov_sweep.svg");
+        eval::plot::plot_sweep(&eval::plot::read_rows(path)?, &out)?;
+        say!("wrote {}", out.display());
+    }
+    if let Some(path) = &args.blink {
+        let out = args.out.join("blink.svg");
+        eval::plot::plot_blink(&eval::plot::read_rows(path)?, &out)?;
+        say!("wrote {}", out.display());
+    }
+    Ok(())
+}
+
 fn run_render(args: &RenderArgs) -> Result<()> {
     if let Some(fov) = args.fov {
         anyhow::ensure!(
@@ -653,8 +734,10 @@ mod tests {
 
     #[test]
     fn flags_override_the_config_and_bad_flags_are_named() {
-        let c = resolve_eval_config(&parse(&[
+        let (c, _) = resolve_eval_config(&parse(&[
             "eval",
+            "--policy",
+            "orca",
             "--fov",
             "120",
             "--scenario",
@@ -667,14 +750,14 @@ mod tests {
             (c.sensor.fov_deg, c.eval.scenario, c.eval.episodes),
             (120.0, Scenario::Blink, 7)
         );
-        let err = resolve_eval_config(&parse(&["eval", "--fov", "400"]))
+        let err = resolve_eval_config(&parse(&["eval", "--policy", "orca", "--fov", "400"]))
             .unwrap_err()
             .to_string();
         assert!(
             err.contains("--fov") && err.contains("sensor.fov_deg") && err.contains("360"),
             "{err}"
         );
-        let err = resolve_eval_config(&parse(&["eval", "--episodes", "0"]))
+        let err = resolve_eval_config(&parse(&["eval", "--policy", "orca", "--episodes", "0"]))
             .unwrap_err()
             .to_string();
         assert!(err.contains("--episodes"), "{err}");

@@ -124,6 +124,8 @@ fn blink_evaluation_adds_delta_columns_against_standard() {
     let csv_path = dir.path().join("blink.csv");
     let out = bnbrl(&[
         "eval",
+        "--policy",
+        "orca",
         "--scenario",
         "blink",
         "--episodes",
@@ -143,6 +145,8 @@ fn blink_evaluation_adds_delta_columns_against_standard() {
     // Appending a second FoV keeps the first rows.
     let out = bnbrl(&[
         "eval",
+        "--policy",
+        "orca",
         "--fov",
         "120",
         "--episodes",
@@ -158,9 +162,20 @@ fn blink_evaluation_adds_delta_columns_against_standard() {
 
 #[test]
 fn same_seed_gives_the_same_table_and_another_seed_other_episodes() {
-    let a = bnbrl(&["eval", "--episodes", "30", "--quiet", "--seed", "5"]);
+    let a = bnbrl(&[
+        "eval",
+        "--policy",
+        "orca",
+        "--episodes",
+        "30",
+        "--quiet",
+        "--seed",
+        "5",
+    ]);
     let b = bnbrl(&[
         "eval",
+        "--policy",
+        "orca",
         "--episodes",
         "30",
         "--quiet",
@@ -179,6 +194,8 @@ fn recorded_episode_renders_to_svg() {
     let rec = dir.path().join("rec");
     let out = bnbrl(&[
         "eval",
+        "--policy",
+        "orca",
         "--episodes",
         "2",
         "--quiet",
@@ -263,7 +280,7 @@ fn out_of_range_values_exit_nonzero_naming_key_and_range() {
             "{text}: {err}"
         );
     }
-    let out = bnbrl(&["eval", "--fov", "-5"]);
+    let out = bnbrl(&["eval", "--policy", "orca", "--fov", "-5"]);
     fails_mentioning(&out, &["--fov"]);
     let out = bnbrl(&["eval", "--config", "/nonexistent/x.toml"]);
     fails_mentioning(&out, &["/nonexistent/x.toml"]);
@@ -497,8 +514,13 @@ fn train_then_evaluate_the_checkpoint_through_the_binary() {
     // Missing folders and learned policies without a checkpoint say what is expected.
     let out = bnbrl(&["eval", "--checkpoint", "/nonexistent/run", "--quiet"]);
     fails_mentioning(&out, &["config.toml"]);
-    let out = bnbrl(&["eval", "--policy", "dsrnn", "--quiet"]);
-    fails_mentioning(&out, &["--checkpoint"]);
+    let elsewhere = tempfile::tempdir().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_bnbrl"))
+        .args(["eval", "--policy", "dsrnn", "--quiet"])
+        .current_dir(elsewhere.path())
+        .output()
+        .unwrap();
+    fails_mentioning(&out, &["models/dsrnn", "--checkpoint"]);
     // Resuming a folder without a checkpoint is a clear error too.
     let config = tiny_train_config(&dir.path().join("fresh"), "dsrnn");
     let out = bnbrl(&[
@@ -537,4 +559,19 @@ fn ctrl_c_stops_training_with_a_checkpoint_that_resumes() {
     ]);
     assert!(out.status.success(), "{}", stderr(&out));
     assert_eq!(csv_rows(&run.join("progress.csv")).len(), done + 2);
+}
+
+#[test]
+fn eval_without_a_policy_evaluates_the_shipped_bnbrl_plus() {
+    let out = bnbrl(&["eval", "--scenario", "blink", "--episodes", "2", "--quiet"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let table = stdout(&out);
+    assert!(
+        table.contains("bnbrl_plus") && table.contains("blink"),
+        "{table}"
+    );
+    // --policy picks another shipped model.
+    let out = bnbrl(&["eval", "--policy", "dsrnn", "--episodes", "2", "--quiet"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(stdout(&out).contains("dsrnn"));
 }

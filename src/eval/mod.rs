@@ -5,6 +5,7 @@ pub mod intrusion;
 pub mod learned;
 pub mod metrics;
 pub mod paper;
+pub mod plot;
 pub mod record;
 pub mod render;
 pub mod runner;

@@ -20,8 +20,11 @@
 //!   age in steps); the belief mask `N_t` is 1 for present beliefs.
 //!
 //! One [`ObservationBuilder::predict_all`] call runs the trajectory predictor for every
-//! environment at once: detected humans as scenes 0..E and, with beliefs, the belief
-//! histories as scenes E..2E of the same batch.
+//! environment at once: one batch of the detected humans of all E environments and, with
+//! beliefs, a second batch of the belief histories of the environments that have beliefs ready
+//! for re-prediction. Two batches rather than one because GST pads every scene of a batch to
+//! the widest: the few ready beliefs would otherwise cost a second full-width batch (measured:
+//! 25 ms per step for 2E scenes against ≈ 14 ms for the two batches).
 
 use anyhow::Result;
 
@@ -125,6 +128,10 @@ pub struct BeliefSetup {
 struct Beliefs {
     setup: BeliefSetup,
     trackers: Vec<BeliefTracker>,
+    /// The belief batch: one scene per environment in `scene_env` (slot = human id).
+    observed: Observed,
+    prediction: Prediction,
+    scene_env: Vec<usize>,
     /// (id, generation) of the humans each environment detects now.
     detected: Vec<Vec<(usize, u32)>>,
     order: Vec<(f32, usize)>,
@@ -162,12 +169,14 @@ impl ObservationBuilder {
         }
     }
 
-    /// Tracks beliefs about lost humans in every environment (belief-aided policies). Their
-    /// histories join the predictor call as scenes E..2E.
+    /// Tracks beliefs about lost humans in every environment (belief-aided policies); their
+    /// histories are re-predicted in a second batch of the same predictor.
     pub fn with_beliefs(mut self, setup: BeliefSetup) -> Self {
         let (envs, h) = (self.envs(), self.humans);
-        self.observed = Observed::new(2 * envs, h);
         self.beliefs = Some(Beliefs {
+            observed: Observed::new(envs, h),
+            prediction: Prediction::default(),
+            scene_env: Vec::with_capacity(envs),
             trackers: (0..envs)
                 .map(|_| BeliefTracker::new(h, setup.probe_radius))
                 .collect(),
@@ -234,21 +243,28 @@ impl ObservationBuilder {
         let Some(predictor) = self.predictor.as_mut() else {
             return Ok(());
         };
-        let envs = self.histories.len();
         for (e, h) in self.histories.iter().enumerate() {
             h.write_scene(&mut self.observed, e);
-        }
-        if let Some(b) = self.beliefs.as_ref() {
-            for (e, t) in b.trackers.iter().enumerate() {
-                t.write_histories(&mut self.observed, envs + e);
-            }
         }
         predictor.predict(&self.observed, &mut self.prediction)?;
         self.prediction_fresh.fill(true);
         if let Some(b) = self.beliefs.as_mut() {
-            let (h, prediction) = (self.humans, &self.prediction);
+            let h = self.humans;
+            b.scene_env.clear();
+            b.scene_env
+                .extend((0..b.trackers.len()).filter(|&e| b.trackers[e].has_ready_beliefs()));
+            if !b.scene_env.is_empty() {
+                b.observed.set_scenes(b.scene_env.len());
+                for (scene, &e) in b.scene_env.iter().enumerate() {
+                    b.trackers[e].write_histories(&mut b.observed, scene);
+                }
+                predictor.predict(&b.observed, &mut b.prediction)?;
+                for (scene, &e) in b.scene_env.iter().enumerate() {
+                    b.trackers[e].apply_predictions(&b.prediction, scene, h);
+                }
+            }
+            let prediction = &self.prediction;
             for (e, t) in b.trackers.iter_mut().enumerate() {
-                t.apply_predictions(prediction, envs + e, h);
                 t.record_tracks(b.detected[e].iter().copied(), |id| {
                     let agent = e * h + id;
                     (prediction.predicted.get(agent) == Some(&true)).then(|| {
@@ -482,11 +498,11 @@ mod tests {
         assert_eq!(out.id_seen_before, vec![0.0, 0.0]);
     }
 
-    /// Constant velocity that also reports how many agents of the belief scenes (E..2E) it
+    /// Constant velocity that also reports, per call, its scenes and how many agents it
     /// was asked to predict.
     struct Spy {
         inner: ConstantVelocity,
-        belief_agents: std::rc::Rc<std::cell::Cell<usize>>,
+        calls: std::rc::Rc<std::cell::RefCell<Vec<(usize, usize)>>>,
     }
 
     impl Predictor for Spy {
@@ -494,23 +510,21 @@ mod tests {
             "spy"
         }
         fn predict(&mut self, observed: &Observed, out: &mut Prediction) -> Result<()> {
-            let half = observed.agents() / 2;
-            self.belief_agents.set(
-                (half..observed.agents())
-                    .filter(|&a| observed.is_predictable(a))
-                    .count(),
-            );
+            let predictable = (0..observed.agents())
+                .filter(|&a| observed.is_predictable(a))
+                .count();
+            self.calls.borrow_mut().push((observed.scenes, predictable));
             self.inner.predict(observed, out)
         }
     }
 
     #[test]
-    fn beliefs_join_the_same_predictor_call_stay_in_their_environment_and_clear_on_reset() {
+    fn beliefs_are_re_predicted_in_one_batch_stay_in_their_environment_and_clear_on_reset() {
         use crate::config::{BlinkConfig, Scenario, SensorConfig};
-        let belief_agents = std::rc::Rc::new(std::cell::Cell::new(0));
+        let calls = std::rc::Rc::new(std::cell::RefCell::new(Vec::new()));
         let spy = Spy {
             inner: ConstantVelocity::new(0.05),
-            belief_agents: belief_agents.clone(),
+            calls: calls.clone(),
         };
         let sensor = SensorConfig {
             fov_deg: 90.0,
@@ -538,6 +552,7 @@ mod tests {
         for step in 0..3 {
             b.push(0, &scan(&[]), &away);
             b.push(1, &scan(&[]), &away);
+            calls.borrow_mut().clear();
             b.predict_all().unwrap();
             let obs = Observation {
                 time_s: 0.0,
@@ -557,8 +572,14 @@ mod tests {
             assert!((out.belief[0] - 2.0).abs() < 1e-5);
             let weight = out.belief[HUMAN_FEATURES];
             assert!((weight - 0.9f32.powi(step)).abs() < 1e-6, "γ^age: {weight}");
-            // From two steps of belief history on, the belief is re-predicted in the batch.
-            assert_eq!(belief_agents.get(), usize::from(step >= 1), "step {step}");
+            // From two steps of belief history on, the belief is re-predicted: a second batch
+            // holding only the environment with a ready belief.
+            let expected = if step >= 1 {
+                vec![(2, 0), (1, 1)]
+            } else {
+                vec![(2, 0)]
+            };
+            assert_eq!(*calls.borrow(), expected, "step {step}");
         }
         assert_eq!(b.beliefs(0).count(), 1);
         assert_eq!(b.beliefs(1).count(), 0);

@@ -43,6 +43,15 @@ impl Observed {
         }
     }
 
+    /// Changes the number of scenes (reusing the buffers: no allocation below the largest
+    /// size seen).
+    pub fn set_scenes(&mut self, scenes: usize) {
+        self.scenes = scenes;
+        self.positions
+            .resize(scenes * self.humans * OBS_LEN * 2, 0.0);
+        self.visible.resize(scenes * self.humans * OBS_LEN, false);
+    }
+
     pub fn agents(&self) -> usize {
         self.scenes * self.humans
     }

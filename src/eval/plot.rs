@@ -1,0 +1,328 @@
+//! Figures from evaluation CSVs (`bnbrl plot`): the FoV sweep — SR, NT, PL and ITR against
+//! FoV, one line per policy, with the paper's SR (SPEC §9, seed Fig. 2) dashed in the SR
+//! panel — and the blink comparison — SR without and with blink per policy, beside the
+//! paper's blink SR (seed Table I).
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use super::metrics::EvalRow;
+use super::paper;
+
+/// Reads an evaluation CSV (the columns of [`super::metrics::CSV_HEADER`]).
+pub fn read_rows(path: &Path) -> Result<Vec<EvalRow>> {
+    let mut r = csv::Reader::from_path(path)
+        .with_context(|| format!("cannot read evaluation CSV {}", path.display()))?;
+    let rows = r
+        .deserialize()
+        .collect::<Result<Vec<EvalRow>, _>>()
+        .with_context(|| {
+            format!(
+                "{} is not an evaluation CSV written by `bnbrl eval --csv`",
+                path.display()
+            )
+        })?;
+    anyhow::ensure!(!rows.is_empty(), "{} has no rows", path.display());
+    Ok(rows)
+}
+
+/// Policies in the order of the paper's tables, then any others alphabetically.
+fn policy_order(rows: &[&EvalRow]) -> Vec<String> {
+    let mut names: Vec<String> = rows.iter().map(|r| r.policy.clone()).collect();
+    names.sort();
+    names.dedup();
+    let rank = |p: &str| {
+        crate::config::PolicyKind::ALL
+            .iter()
+            .position(|k| k.name() == p)
+            .unwrap_or(usize::MAX)
+    };
+    names.sort_by_key(|p| (rank(p), p.clone()));
+    names
+}
+
+fn colour(i: usize) -> RGBColor {
+    const C: [RGBColor; 8] = [
+        RGBColor(90, 90, 90),
+        RGBColor(150, 100, 40),
+        RGBColor(30, 110, 200),
+        RGBColor(0, 150, 120),
+        RGBColor(230, 130, 0),
+        RGBColor(200, 30, 60),
+        RGBColor(120, 60, 170),
+        RGBColor(0, 0, 0),
+    ];
+    C[i % C.len()]
+}
+
+type Metric = fn(&EvalRow) -> Option<f64>;
+
+/// Draws the FoV sweep of the standard-scenario rows of `rows` into `out` (SVG).
+pub fn plot_sweep(rows: &[EvalRow], out: &Path) -> Result<()> {
+    let standard: Vec<&EvalRow> = rows.iter().filter(|r| r.scenario == "standard").collect();
+    anyhow::ensure!(
+        !standard.is_empty(),
+        "the sweep CSV has no standard-scenario rows"
+    );
+    let policies = policy_order(&standard);
+    let panels: [(&str, Metric); 4] = [
+        ("SR (%)", |r| Some(r.sr_pct)),
+        ("NT (s)", |r| r.nt_s),
+        ("PL (m)", |r| r.pl_m),
+        ("ITR (%)", |r| Some(r.itr_pct)),
+    ];
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (1200, 900)).into_drawing_area();
+        let err = |e: DrawingAreaErrorKind<std::io::Error>| anyhow::anyhow!("drawing: {e}");
+        root.fill(&WHITE).map_err(err)?;
+        let root = root
+            .titled(
+                "FoV sweep: ours (solid) and the paper's SR (dashed)",
+                ("sans-serif", 20),
+            )
+            .map_err(err)?;
+        for (area, (name, metric)) in root.split_evenly((2, 2)).iter().zip(panels) {
+            draw_panel(
+                area,
+                name,
+                metric,
+                &standard,
+                &policies,
+                name.starts_with("SR"),
+            )
+            .map_err(err)?;
+        }
+        root.present().map_err(err)?;
+    }
+    crate::files::write_atomic(out, svg)
+}
+
+fn draw_panel(
+    area: &DrawingArea<SVGBackend<'_>, Shift>,
+    name: &str,
+    metric: Metric,
+    rows: &[&EvalRow],
+    policies: &[String],
+    with_paper: bool,
+) -> Result<(), DrawingAreaErrorKind<std::io::Error>> {
+    let mut top = rows.iter().filter_map(|r| metric(r)).fold(0.0f64, f64::max);
+    if with_paper {
+        top = 100.0;
+    }
+    let top = (top * 1.1).max(1.0);
+    let mut chart = ChartBuilder::on(area)
+        .caption(name, ("sans-serif", 16))
+        .margin(10)
+        .x_label_area_size(34)
+        .y_label_area_size(44)
+        .build_cartesian_2d(110.0..280.0, 0.0..top)?;
+    chart
+        .configure_mesh()
+        .x_desc("FoV (°)")
+        .x_labels(8)
+        .light_line_style(WHITE.mix(0.0))
+        .draw()?;
+    for (i, p) in policies.iter().enumerate() {
+        let c = colour(i);
+        let mut pts: Vec<(f64, f64)> = rows
+            .iter()
+            .filter(|r| &r.policy == p)
+            .filter_map(|r| metric(r).map(|v| (r.fov_deg, v)))
+            .collect();
+        pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+        chart
+            .draw_series(LineSeries::new(pts.clone(), c.stroke_width(2)))?
+            .label(p.as_str())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
+        chart.draw_series(pts.iter().map(|&(x, y)| Circle::new((x, y), 3, c.filled())))?;
+        if with_paper {
+            let paper_pts: Vec<(f64, f64)> = paper::FOVS
+                .iter()
+                .filter_map(|&f| paper::sr_at_fov(p, f).map(|v| (f, v)))
+                .collect();
+            chart.draw_series(DashedLineSeries::new(
+                paper_pts,
+                5,
+                4,
+                c.mix(0.7).stroke_width(1),
+            ))?;
+        }
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::UpperLeft)
+        .label_font(("sans-serif", 11))
+        .draw()?;
+    Ok(())
+}
+
+/// Draws the blink comparison of `rows` (blink rows with their Δ against standard) into `out`:
+/// per policy, SR without blink, SR with blink, and the paper's blink SR.
+pub fn plot_blink(rows: &[EvalRow], out: &Path) -> Result<()> {
+    let blink: Vec<&EvalRow> = rows.iter().filter(|r| r.scenario == "blink").collect();
+    anyhow::ensure!(!blink.is_empty(), "the blink CSV has no blink rows");
+    let policies = policy_order(&blink);
+    // (standard SR, blink SR) per policy: standard = blink − Δ.
+    let mut bars: BTreeMap<&str, (f64, f64)> = BTreeMap::new();
+    for r in &blink {
+        let standard = r.delta_sr_pct.map_or(f64::NAN, |d| r.sr_pct - d);
+        bars.insert(r.policy.as_str(), (standard, r.sr_pct));
+    }
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (1000, 560)).into_drawing_area();
+        let err = |e: DrawingAreaErrorKind<std::io::Error>| anyhow::anyhow!("drawing: {e}");
+        root.fill(&WHITE).map_err(err)?;
+        let n = policies.len() as f64;
+        let fov = blink[0].fov_deg;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                format!(
+                    "Blink scenario at FoV {fov}°: SR without / with blink, paper's blink SR (◆)"
+                ),
+                ("sans-serif", 17),
+            )
+            .margin(14)
+            .x_label_area_size(40)
+            .y_label_area_size(50)
+            .build_cartesian_2d(0.0..n, 0.0..100.0)
+            .map_err(err)?;
+        let names = policies.clone();
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .x_labels(policies.len() * 2 + 1)
+            .x_label_formatter(&move |x| {
+                let i = x.floor() as usize;
+                if (x - x.floor() - 0.5).abs() < 0.26 && i < names.len() {
+                    names[i].clone()
+                } else {
+                    String::new()
+                }
+            })
+            .y_desc("SR (%)")
+            .draw()
+            .map_err(err)?;
+        let without = RGBColor(120, 150, 200);
+        let with = RGBColor(30, 60, 160);
+        for (i, p) in policies.iter().enumerate() {
+            let x = i as f64;
+            let (s, b) = bars[p.as_str()];
+            if s.is_finite() {
+                chart
+                    .draw_series(std::iter::once(Rectangle::new(
+                        [(x + 0.15, 0.0), (x + 0.48, s)],
+                        without.filled(),
+                    )))
+                    .map_err(err)?;
+            }
+            chart
+                .draw_series(std::iter::once(Rectangle::new(
+                    [(x + 0.52, 0.0), (x + 0.85, b)],
+                    with.filled(),
+                )))
+                .map_err(err)?;
+            if let Some(pb) = paper::blink(p) {
+                chart
+                    .draw_series(std::iter::once(TriangleMarker::new(
+                        (x + 0.68, pb.sr_pct),
+                        6,
+                        RGBColor(200, 30, 60).filled(),
+                    )))
+                    .map_err(err)?;
+            }
+        }
+        chart
+            .draw_series(std::iter::once(Rectangle::new(
+                [(0.0, 0.0), (0.0, 0.0)],
+                without.filled(),
+            )))
+            .map_err(err)?
+            .label("standard")
+            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 14, y + 5)], without.filled()));
+        chart
+            .draw_series(std::iter::once(Rectangle::new(
+                [(0.0, 0.0), (0.0, 0.0)],
+                with.filled(),
+            )))
+            .map_err(err)?
+            .label("blink")
+            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 14, y + 5)], with.filled()));
+        chart
+            .draw_series(std::iter::once(TriangleMarker::new(
+                (-1.0, -1.0),
+                6,
+                RGBColor(200, 30, 60).filled(),
+            )))
+            .map_err(err)?
+            .label("paper, blink")
+            .legend(|(x, y)| TriangleMarker::new((x + 7, y), 6, RGBColor(200, 30, 60).filled()));
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .position(SeriesLabelPosition::UpperRight)
+            .draw()
+            .map_err(err)?;
+        root.present().map_err(err)?;
+    }
+    crate::files::write_atomic(out, svg)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::eval::metrics::CSV_HEADER;
+
+    fn csv(dir: &Path, body: &str) -> std::path::PathBuf {
+        let p = dir.join("rows.csv");
+        std::fs::write(&p, format!("{CSV_HEADER}\n{body}")).unwrap();
+        p
+    }
+
+    #[test]
+    fn the_sweep_figure_has_a_line_per_policy_and_the_blink_figure_bars() {
+        let dir = tempfile::tempdir().unwrap();
+        let body = "\
+orca,standard,270.0,500,0,64.0,60.0,68.0,30.0,6.0,14.0,16.0,8.0,0.4,,,,,,,
+orca,standard,120.0,500,0,40.0,36.0,44.0,50.0,10.0,15.0,17.0,9.0,0.4,,,,,,,
+bnbrl_plus,standard,270.0,500,0,80.0,76.0,84.0,15.0,5.0,14.5,20.0,5.0,0.4,,,,,,,
+bnbrl_plus,blink,270.0,500,0,75.0,71.0,79.0,20.0,5.0,14.8,20.4,5.0,0.4,-5.0,5.0,0.0,0.3,0.4,0.0,0.0
+";
+        let rows = read_rows(&csv(dir.path(), body)).unwrap();
+        let out = dir.path().join("sweep.svg");
+        plot_sweep(&rows, &out).unwrap();
+        let svg = std::fs::read_to_string(&out).unwrap();
+        for label in ["orca", "bnbrl_plus", "SR (%)", "ITR (%)", "FoV (°)"] {
+            assert!(svg.contains(label), "{label}");
+        }
+        let out = dir.path().join("blink.svg");
+        plot_blink(&rows, &out).unwrap();
+        let svg = std::fs::read_to_string(&out).unwrap();
+        assert!(svg.contains("bnbrl_plus") && svg.contains("paper, blink"));
+        // Rows of only one scenario say what is missing.
+        let only_blink: Vec<EvalRow> = rows
+            .iter()
+            .filter(|r| r.scenario == "blink")
+            .cloned()
+            .collect();
+        let e = plot_sweep(&only_blink, &out).unwrap_err().to_string();
+        assert!(e.contains("standard"), "{e}");
+    }
+
+    #[test]
+    fn a_foreign_csv_is_a_clear_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("x.csv");
+        std::fs::write(&p, "a,b\n1,2\n").unwrap();
+        let e = format!("{:#}", read_rows(&p).unwrap_err());
+        assert!(e.contains("not an evaluation CSV"), "{e}");
+    }
+}
