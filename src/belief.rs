@@ -419,4 +419,26 @@ mod tests {
         let belief = b.beliefs().next().unwrap();
         assert!((belief.trajectory[0] - (p + v * 3.0 + Vec2::new(0.0, 1.0))).norm() < 1e-5);
     }
+
+    #[test]
+    fn a_belief_is_dropped_once_the_robot_turns_its_sensor_onto_the_believed_spot() {
+        let l = lidar(90.0);
+        let (facing, away) = (robot(), facing_away());
+        let p = Vec2::new(2.0, 0.0);
+        let mut b = BeliefTracker::new(1, 0.3);
+        // Standing still in front of the robot, then lost when the robot turns away.
+        sighted(&mut b, 0, p, Vec2::ZERO, &facing, &l);
+        for age in 0..3 {
+            b.update(&scan(&[], false), |_| None, &away, &l);
+            let belief = b.beliefs().next().expect("kept while out of view");
+            assert_eq!(belief.age, age);
+            assert!((belief.position - p).norm() < 1e-12);
+        }
+        // A blink while facing it again does not drop it: nothing could be seen.
+        b.update(&scan(&[], true), |_| None, &facing, &l);
+        assert_eq!(b.beliefs().count(), 1, "survives a blink");
+        // Facing it with the sensor working and nobody there: the belief goes.
+        b.update(&scan(&[], false), |_| None, &facing, &l);
+        assert_eq!(b.beliefs().count(), 0);
+    }
 }

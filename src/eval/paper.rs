@@ -88,18 +88,26 @@ const BLINK: [(&str, PaperBlink); 6] = [
     ),
 ];
 
+/// The policy kind of a result label: `bnbrl_plus[mc:8]` (sampled weights) is `bnbrl_plus`.
+fn kind_of(label: &str) -> &str {
+    label.split('[').next().unwrap_or(label)
+}
+
 /// The paper's SR (%) for `policy` at `fov_deg`, when the sweep has that FoV.
 pub fn sr_at_fov(policy: &str, fov_deg: f64) -> Option<f64> {
     let column = FOVS.iter().position(|f| (f - fov_deg).abs() < 1e-9)?;
     SR_BY_FOV
         .iter()
-        .find(|(p, _)| *p == policy)
+        .find(|(p, _)| *p == kind_of(policy))
         .map(|(_, row)| row[column])
 }
 
 /// The paper's blink row for `policy` (measured at FoV 270°).
 pub fn blink(policy: &str) -> Option<PaperBlink> {
-    BLINK.iter().find(|(p, _)| *p == policy).map(|(_, b)| *b)
+    BLINK
+        .iter()
+        .find(|(p, _)| *p == kind_of(policy))
+        .map(|(_, b)| *b)
 }
 
 #[cfg(test)]
@@ -113,5 +121,6 @@ mod tests {
         assert_eq!(sr_at_fov("orca", 200.0), None);
         assert_eq!(blink("orca").unwrap().sr_pct, 63.0);
         assert_eq!(blink("teleport"), None);
+        assert_eq!(sr_at_fov("bnbrl_plus[mc:8]", 270.0), Some(83.0));
     }
 }

@@ -185,7 +185,7 @@ pub fn plot_blink(rows: &[EvalRow], out: &Path) -> Result<()> {
         let mut chart = ChartBuilder::on(&root)
             .caption(
                 format!(
-                    "Blink scenario at FoV {fov}°: SR without / with blink, paper's blink SR (◆)"
+                    "Blink scenario at FoV {fov}°: SR without / with blink, and the paper's blink SR"
                 ),
                 ("sans-serif", 17),
             )
@@ -198,6 +198,7 @@ pub fn plot_blink(rows: &[EvalRow], out: &Path) -> Result<()> {
         chart
             .configure_mesh()
             .disable_x_mesh()
+            .light_line_style(WHITE.mix(0.0))
             .x_labels(policies.len() * 2 + 1)
             .x_label_formatter(&move |x| {
                 let i = x.floor() as usize;
@@ -212,58 +213,42 @@ pub fn plot_blink(rows: &[EvalRow], out: &Path) -> Result<()> {
             .map_err(err)?;
         let without = RGBColor(120, 150, 200);
         let with = RGBColor(30, 60, 160);
+        let red = RGBColor(200, 30, 60);
+        let mut standard_bars = Vec::new();
+        let mut blink_bars = Vec::new();
+        let mut paper_marks = Vec::new();
         for (i, p) in policies.iter().enumerate() {
             let x = i as f64;
             let (s, b) = bars[p.as_str()];
             if s.is_finite() {
-                chart
-                    .draw_series(std::iter::once(Rectangle::new(
-                        [(x + 0.15, 0.0), (x + 0.48, s)],
-                        without.filled(),
-                    )))
-                    .map_err(err)?;
+                standard_bars.push(Rectangle::new(
+                    [(x + 0.15, 0.0), (x + 0.48, s)],
+                    without.filled(),
+                ));
             }
-            chart
-                .draw_series(std::iter::once(Rectangle::new(
-                    [(x + 0.52, 0.0), (x + 0.85, b)],
-                    with.filled(),
-                )))
-                .map_err(err)?;
+            blink_bars.push(Rectangle::new(
+                [(x + 0.52, 0.0), (x + 0.85, b)],
+                with.filled(),
+            ));
             if let Some(pb) = paper::blink(p) {
-                chart
-                    .draw_series(std::iter::once(TriangleMarker::new(
-                        (x + 0.68, pb.sr_pct),
-                        6,
-                        RGBColor(200, 30, 60).filled(),
-                    )))
-                    .map_err(err)?;
+                paper_marks.push(TriangleMarker::new((x + 0.68, pb.sr_pct), 6, red.filled()));
             }
         }
         chart
-            .draw_series(std::iter::once(Rectangle::new(
-                [(0.0, 0.0), (0.0, 0.0)],
-                without.filled(),
-            )))
+            .draw_series(standard_bars)
             .map_err(err)?
             .label("standard")
             .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 14, y + 5)], without.filled()));
         chart
-            .draw_series(std::iter::once(Rectangle::new(
-                [(0.0, 0.0), (0.0, 0.0)],
-                with.filled(),
-            )))
+            .draw_series(blink_bars)
             .map_err(err)?
             .label("blink")
             .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 14, y + 5)], with.filled()));
         chart
-            .draw_series(std::iter::once(TriangleMarker::new(
-                (-1.0, -1.0),
-                6,
-                RGBColor(200, 30, 60).filled(),
-            )))
+            .draw_series(paper_marks)
             .map_err(err)?
             .label("paper, blink")
-            .legend(|(x, y)| TriangleMarker::new((x + 7, y), 6, RGBColor(200, 30, 60).filled()));
+            .legend(move |(x, y)| TriangleMarker::new((x + 7, y), 6, red.filled()));
         chart
             .configure_series_labels()
             .background_style(WHITE.mix(0.85))

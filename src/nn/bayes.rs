@@ -139,8 +139,9 @@ impl BayesLinear {
 }
 
 fn softplus(x: Tensor<2>) -> Tensor<2> {
-    // ln(1 + eˣ), stable for large x: max(x, 0) + ln(1 + e^−|x|).
-    x.clone().clamp_min(0.0) + (x.abs().neg().exp() + 1.0).log()
+    // ln(1 + eˣ), stable for large x: max(x, 0) + ln(1 + e^−|x|), with log1p so that a very
+    // negative ρ still gives σ > 0 in f32 (ln(1 + 2·10⁻⁹) rounds to 0).
+    x.clone().clamp_min(0.0) + x.abs().neg().exp().log1p()
 }
 
 /// Σ ln p(w) over all entries.
@@ -284,5 +285,58 @@ mod tests {
             .grad(&grads)
             .expect("ρ has a gradient");
         assert!(values(g).iter().any(|v| v.abs() > 0.0));
+        let g = layer
+            .weight_mu
+            .val()
+            .grad(&grads)
+            .expect("μ has a gradient");
+        assert!(values(g).iter().all(|v| v.abs() > 0.0));
+    }
+
+    #[test]
+    fn sigma_is_positive_even_for_very_negative_rho() {
+        let dev = Device::flex();
+        for rho in [-30.0, -20.0, -5.0, 0.0, 20.0] {
+            let sigma = values(softplus(tensor(vec![rho as f32], [1, 1], &dev)))[0];
+            assert!(sigma > 0.0 && sigma.is_finite(), "ρ = {rho}: σ = {sigma}");
+            let expected = (1.0f64 + f64::from(rho as f32).exp()).ln();
+            assert!((f64::from(sigma) - expected).abs() <= 1e-6 * expected.max(1.0));
+        }
+        // The complexity cost stays finite there too.
+        let layer = BayesLinear::new(3, 2, -30.0, &dev);
+        let noise = layer.draw_noise(&mut rng_from(1, 1), &dev);
+        let c = layer.complexity_cost(&noise, BayesPrior::Gaussian { sigma: 1.0 });
+        assert!(c.into_scalar::<f32>().is_finite());
+    }
+
+    #[test]
+    fn complexity_cost_averages_to_the_closed_form_gaussian_kl() {
+        let dev = Device::flex();
+        dev.seed(3);
+        let layer = super::super::seeded_init(BayesLinear::new(4, 3, -1.0, &dev), 11);
+        let prior = 0.5f64;
+        let sigma = (1.0f64 + (-1.0f64).exp()).ln();
+        let mus: Vec<f64> = values(layer.weight_mu.val())
+            .into_iter()
+            .chain(values(layer.bias_mu.val()))
+            .map(f64::from)
+            .collect();
+        // KL(N(μ, σ²) ‖ N(0, σp²)) summed over the 15 parameters.
+        let kl: f64 = mus
+            .iter()
+            .map(|m| (prior / sigma).ln() + (sigma * sigma + m * m) / (2.0 * prior * prior) - 0.5)
+            .sum();
+        let mut rng = rng_from(9, 9);
+        let n = 2000;
+        let mean = (0..n)
+            .map(|_| {
+                let noise = layer.draw_noise(&mut rng, &dev);
+                let c = layer.complexity_cost(&noise, BayesPrior::Gaussian { sigma: prior });
+                f64::from(c.into_scalar::<f32>())
+            })
+            .sum::<f64>()
+            / f64::from(n);
+        // One sample's cost has a standard deviation of ≈ 2 here: 0.2 is ≈ 4 standard errors.
+        assert!((mean - kl).abs() < 0.2, "MC {mean} vs closed form {kl}");
     }
 }
