@@ -1,0 +1,35 @@
+#!/usr/bin/env bash
+# Trajectory comparison (the seed's Fig. 3): the same test episode driven by every policy,
+# one SVG each in results/figures/ (robot path, humans, FoV wedge, and the beliefs of the
+# belief-aided policies).
+#
+#   scripts/trajectories.sh [--episode I] [--fov DEG] [--policies "..."] [--at 0,20,40]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+episode=3
+fov=270
+policies="orca dsrnn gst_hh_attn bndnn bnbrl bnbrl_plus"
+at=""
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --episode) episode="$2"; shift 2 ;;
+    --fov) fov="$2"; shift 2 ;;
+    --policies) policies="$2"; shift 2 ;;
+    --at) at="$2"; shift 2 ;;
+    -h|--help) sed -n '2,6p' "$0"; exit 0 ;;
+    *) echo "unknown option: $1 (see --help)" >&2; exit 2 ;;
+  esac
+done
+
+cargo build --release --quiet
+bin=target/release/bnbrl
+mkdir -p results/figures
+for policy in $policies; do
+  rec="results/trajectories/${policy}_fov${fov}"
+  "$bin" eval --policy "$policy" --fov "$fov" --episodes $((episode + 1)) --record "$rec" --quiet > /dev/null
+  name=$(printf 'episode_%04d.csv' "$episode")
+  args=("$rec/$name" --out "results/figures/trajectory_${policy}_fov${fov}_episode${episode}.svg")
+  [ -n "$at" ] && args+=(--at "$at")
+  "$bin" render "${args[@]}"
+done
