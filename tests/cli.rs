@@ -575,3 +575,49 @@ fn eval_without_a_policy_evaluates_the_shipped_bnbrl_plus() {
     assert!(out.status.success(), "{}", stderr(&out));
     assert!(stdout(&out).contains("dsrnn"));
 }
+
+#[test]
+fn plot_draws_the_sweep_and_blink_figures_from_eval_csvs() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("sweep.csv");
+    for (fov, scenario) in [("270", "blink"), ("120", "standard")] {
+        let out = bnbrl(&[
+            "eval",
+            "--policy",
+            "orca",
+            "--fov",
+            fov,
+            "--scenario",
+            scenario,
+            "--episodes",
+            "3",
+            "--quiet",
+            "--csv",
+            csv.to_str().unwrap(),
+            "--append",
+        ]);
+        assert!(out.status.success(), "{}", stderr(&out));
+    }
+    let figures = dir.path().join("fig");
+    let out = bnbrl(&[
+        "plot",
+        "--sweep",
+        csv.to_str().unwrap(),
+        "--blink",
+        csv.to_str().unwrap(),
+        "--out",
+        figures.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    for f in ["fov_sweep.svg", "blink.svg"] {
+        let svg = std::fs::read_to_string(figures.join(f)).unwrap();
+        assert!(svg.starts_with("<svg") && svg.contains("orca"), "{f}");
+    }
+    fails_mentioning(&bnbrl(&["plot"]), &["--sweep", "--blink"]);
+    let bad = dir.path().join("bad.csv");
+    std::fs::write(&bad, "x,y\n1,2\n").unwrap();
+    fails_mentioning(
+        &bnbrl(&["plot", "--sweep", bad.to_str().unwrap()]),
+        &["bad.csv", "not an evaluation CSV"],
+    );
+}
