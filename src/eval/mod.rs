@@ -231,8 +231,15 @@ fn signed(v: Option<f64>, digits: usize) -> String {
 /// where SPEC §9 has one.
 pub fn format_table(rows: &[EvalRow]) -> String {
     let mut out = String::new();
+    // Wide enough for labels such as `bnbrl_plus[mc:8]`.
+    let w = rows
+        .iter()
+        .map(|r| r.policy.len())
+        .max()
+        .unwrap_or(0)
+        .max(12);
     out.push_str(&format!(
-        "{:<12} {:<9} {:>5} {:>21} {:>6} {:>6} {:>7} {:>7} {:>6} {:>8} {:>9}\n",
+        "{:<w$} {:<9} {:>5} {:>21} {:>6} {:>6} {:>7} {:>7} {:>6} {:>8} {:>9}\n",
         "policy",
         "scenario",
         "FoV",
@@ -254,7 +261,7 @@ pub fn format_table(rows: &[EvalRow]) -> String {
             _ => None,
         };
         out.push_str(&format!(
-            "{:<12} {:<9} {:>5} {:>21} {:>6.1} {:>6.1} {:>7} {:>7} {:>6.2} {:>8} {:>9}\n",
+            "{:<w$} {:<9} {:>5} {:>21} {:>6.1} {:>6.1} {:>7} {:>7} {:>6.2} {:>8} {:>9}\n",
             r.policy,
             r.scenario,
             r.fov_deg,
@@ -272,7 +279,7 @@ pub fn format_table(rows: &[EvalRow]) -> String {
         ));
         if r.delta_sr_pct.is_some() {
             out.push_str(&format!(
-                "{:<12} {:<9} {:>5} {:>21} {:>6} {:>6} {:>7} {:>7} {:>6} {:>8}\n",
+                "{:<w$} {:<9} {:>5} {:>21} {:>6} {:>6} {:>7} {:>7} {:>6} {:>8}\n",
                 "",
                 "Δ vs std",
                 "",
