@@ -153,11 +153,17 @@ fn draw_panel(
             ))?;
         }
     }
+    // SR falls with the FoV (the upper left is free); the other panels start at 0.
+    let corner = if with_paper {
+        SeriesLabelPosition::UpperLeft
+    } else {
+        SeriesLabelPosition::LowerRight
+    };
     chart
         .configure_series_labels()
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
-        .position(SeriesLabelPosition::UpperLeft)
+        .position(corner)
         .label_font(("sans-serif", 11))
         .draw()?;
     Ok(())
