@@ -25,6 +25,7 @@ done
 cargo build --release --quiet
 bin=target/release/bnbrl
 mkdir -p results/figures
+# Recordings go to results/trajectories/ (not committed: this script remakes them).
 for policy in $policies; do
   rec="results/trajectories/${policy}_fov${fov}"
   "$bin" eval --policy "$policy" --fov "$fov" --episodes $((episode + 1)) --record "$rec" --quiet > /dev/null
