@@ -220,15 +220,12 @@ pub fn shipped_model_dir(kind: PolicyKind) -> PathBuf {
 /// The network folder an evaluation uses: `--checkpoint`, else the shipped model of the
 /// learned policy asked for (`--policy`, the config's `policy.kind`, or — with no policy, config
 /// or checkpoint at all — the seed's method, `bnbrl_plus`); none for ORCA.
-fn network_dir(args: &EvalArgs) -> Result<Option<PathBuf>> {
+/// `file_kind`: the `policy.kind` of the `--config` file, when one was given.
+fn network_dir(args: &EvalArgs, file_kind: Option<PolicyKind>) -> Result<Option<PathBuf>> {
     if let Some(dir) = &args.checkpoint {
         return Ok(Some(dir.clone()));
     }
-    let kind = match (args.policy, &args.config) {
-        (Some(kind), _) => kind,
-        (None, Some(path)) => Config::load(path)?.policy.kind,
-        (None, None) => PolicyKind::BnbrlPlus,
-    };
+    let kind = args.policy.or(file_kind).unwrap_or(PolicyKind::BnbrlPlus);
     if !kind.is_learned() {
         return Ok(None);
     }
@@ -252,7 +249,7 @@ pub fn resolve_eval_config(args: &EvalArgs) -> Result<(Config, Option<PathBuf>)>
         Some(path) => (Config::load(path)?, path.display().to_string()),
         None => (Config::default(), "built-in defaults".to_string()),
     };
-    let network = network_dir(args)?;
+    let network = network_dir(args, args.config.is_some().then_some(config.policy.kind))?;
     if let Some(dir) = &network {
         let run = checkpoint_config(dir)?;
         if args.config.is_none() {
