@@ -10,7 +10,6 @@
 use bnbrl::config::{Config, Scenario};
 use bnbrl::policy::features::builder_for;
 use bnbrl::policy::{self, Observation};
-use bnbrl::predict::HORIZON;
 use bnbrl::rl::reward::{self, StepFacts};
 use bnbrl::sensor::{Lidar, Scan};
 use bnbrl::sim::seeds::{SeedPurpose, episode_seed};
@@ -60,13 +59,9 @@ fn main() -> anyhow::Result<()> {
             let pred = reward::prediction_penalty(
                 cfg,
                 p,
-                scan.humans.iter().filter_map(|h| {
-                    let mut t = [[0.0f32; 2]; HORIZON];
-                    for (k, x) in t.iter_mut().enumerate() {
-                        *x = builder.predicted(0, h.id, k)?;
-                    }
-                    Some(t)
-                }),
+                scan.humans
+                    .iter()
+                    .filter_map(|h| builder.predicted_track(0, h.id)),
             );
             let facts = StepFacts {
                 outcome: report.outcome,

@@ -266,24 +266,21 @@ impl ObservationBuilder {
             let prediction = &self.prediction;
             for (e, t) in b.trackers.iter_mut().enumerate() {
                 t.record_tracks(b.detected[e].iter().copied(), |id| {
-                    let agent = e * h + id;
-                    (prediction.predicted.get(agent) == Some(&true)).then(|| {
-                        std::array::from_fn(|k| {
-                            let m = prediction.mean(agent, k);
-                            Vec2::new(f64::from(m[0]), f64::from(m[1]))
-                        })
-                    })
+                    let track = prediction.track(e * h + id)?;
+                    Some(track.map(|m| Vec2::new(f64::from(m[0]), f64::from(m[1]))))
                 });
             }
         }
         Ok(())
     }
 
-    /// The predicted world-frame position of human `id` of `env` at t + k + 1, if predicted.
-    pub fn predicted(&self, env: usize, id: usize, k: usize) -> Option<[f32; 2]> {
-        let agent = env * self.humans + id;
-        (self.prediction_fresh[env] && self.prediction.predicted.get(agent) == Some(&true))
-            .then(|| self.prediction.mean(agent, k))
+    /// The predicted world-frame positions of human `id` of `env` at t + 1 … t + K, if it was
+    /// predicted from its current history.
+    pub fn predicted_track(&self, env: usize, id: usize) -> Option<[[f32; 2]; HORIZON]> {
+        if !self.prediction_fresh[env] {
+            return None;
+        }
+        self.prediction.track(env * self.humans + id)
     }
 
     /// Writes environment `env`'s observation (robot state and current scan) into `out`.
@@ -326,9 +323,10 @@ impl ObservationBuilder {
             ];
             row[0] = rel[0];
             row[1] = rel[1];
+            let track = self.predicted_track(env, s.id);
             for k in 0..HORIZON {
-                let p = match self.predicted(env, s.id, k) {
-                    Some(p) => [p[0] - here.x as f32, p[1] - here.y as f32],
+                let p = match track {
+                    Some(t) => [t[k][0] - here.x as f32, t[k][1] - here.y as f32],
                     None => rel,
                 };
                 row[2 + 2 * k] = p[0];

@@ -98,6 +98,12 @@ impl Prediction {
         let i = (agent * HORIZON + k) * 2;
         [self.means[i], self.means[i + 1]]
     }
+
+    /// The world-frame positions of `agent` at t + 1 … t + K, if it was predicted.
+    pub fn track(&self, agent: usize) -> Option<[[f32; 2]; HORIZON]> {
+        (self.predicted.get(agent) == Some(&true))
+            .then(|| std::array::from_fn(|k| self.mean(agent, k)))
+    }
 }
 
 /// Something that predicts trajectories for a whole batch in one call.

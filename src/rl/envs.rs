@@ -14,7 +14,6 @@ use serde::{Deserialize, Serialize};
 use crate::config::{Config, RewardConfig, Scenario};
 use crate::policy::Observation;
 use crate::policy::features::{ObservationBuilder, Observations, builder_for};
-use crate::predict::HORIZON;
 use crate::rl::reward::{self, StepFacts};
 use crate::sensor::{Lidar, Scan};
 use crate::sim::seeds::{SeedPurpose, episode_seed};
@@ -215,13 +214,10 @@ impl TrainEnvs {
                 reward::prediction_penalty(
                     &self.reward,
                     robot,
-                    env.scan.humans.iter().filter_map(|s| {
-                        let mut traj = [[0.0f32; 2]; HORIZON];
-                        for (k, p) in traj.iter_mut().enumerate() {
-                            *p = builder.predicted(e, s.id, k)?;
-                        }
-                        Some(traj)
-                    }),
+                    env.scan
+                        .humans
+                        .iter()
+                        .filter_map(|s| builder.predicted_track(e, s.id)),
                 )
             } else {
                 0.0
