@@ -89,12 +89,26 @@ impl BayesLinear {
 
     /// Standard-normal noise for this layer from `rng`.
     pub fn draw_noise(&self, rng: &mut impl Rng, device: &Device) -> BayesNoise {
+        let (weight, bias) = self.sample_noise(rng);
+        self.noise_from(weight, bias, device)
+    }
+
+    /// Standard-normal noise values from `rng`, kept on the host: weights `[in·out]` (row
+    /// major), then biases `[out]`.
+    pub fn sample_noise(&self, rng: &mut impl Rng) -> (Vec<f32>, Vec<f32>) {
         let [i, o] = self.dims();
         let mut draw =
             |n: usize| -> Vec<f32> { (0..n).map(|_| rng.sample(StandardNormal)).collect() };
+        let weight = draw(i * o);
+        (weight, draw(o))
+    }
+
+    /// Uploads noise values of [`BayesLinear::sample_noise`]'s layout to `device`.
+    pub fn noise_from(&self, weight: Vec<f32>, bias: Vec<f32>, device: &Device) -> BayesNoise {
+        let [i, o] = self.dims();
         BayesNoise {
-            weight: tensor(draw(i * o), [i, o], device),
-            bias: tensor(draw(o), [o], device),
+            weight: tensor(weight, [i, o], device),
+            bias: tensor(bias, [o], device),
         }
     }
 

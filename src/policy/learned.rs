@@ -8,7 +8,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
 use super::features::Observations;
-use super::net::{ACTION_DIM, ActorCritic, SeqInput, WeightNoise};
+use super::net::{ACTION_DIM, ActorCritic, DeviceNoise, SeqInput, WeightNoise};
 use crate::nn::{gaussian_log_prob_f32, tensor};
 
 /// What the policy did at one step, per environment.
@@ -42,9 +42,10 @@ struct MemberOutput {
     state: Vec<f32>,
 }
 
-/// One weight sample (none: the mean weights) and the `[E, S]` recurrent state it carries.
+/// One weight sample (none: the mean weights), uploaded once when it is set, and the
+/// `[E, S]` recurrent state it carries.
 struct Member {
-    noise: Option<WeightNoise>,
+    noise: Option<(WeightNoise, DeviceNoise)>,
     state: Vec<f32>,
 }
 
@@ -69,32 +70,37 @@ impl Agent {
     /// zero (evaluation's "sample" and "mc:N"). An empty list means the mean weights.
     pub fn with_weight_samples(mut self, samples: Vec<WeightNoise>) -> Self {
         let zeros = vec![0.0; self.envs * self.model.state_dim()];
-        self.members = if samples.is_empty() {
-            vec![Member {
-                noise: None,
-                state: zeros,
-            }]
+        let noises: Vec<Option<WeightNoise>> = if samples.is_empty() {
+            vec![None]
         } else {
-            samples
-                .into_iter()
-                .map(|n| Member {
-                    noise: Some(n),
-                    state: zeros.clone(),
-                })
-                .collect()
+            samples.into_iter().map(Some).collect()
         };
+        self.members = noises
+            .into_iter()
+            .map(|n| Member {
+                noise: self.uploaded(n),
+                state: zeros.clone(),
+            })
+            .collect();
         self
     }
 
     /// Sets the weight sample of a single-network agent (training), keeping its state.
     pub fn set_weight_noise(&mut self, noise: Option<WeightNoise>) {
         assert_eq!(self.members.len(), 1, "training acts with one network");
-        self.members[0].noise = noise;
+        self.members[0].noise = self.uploaded(noise);
+    }
+
+    fn uploaded(&self, noise: Option<WeightNoise>) -> Option<(WeightNoise, DeviceNoise)> {
+        noise.map(|n| {
+            let on_device = self.model.upload_noise(&n, &self.device);
+            (n, on_device)
+        })
     }
 
     /// The weight sample a single-network agent acts with.
     pub fn weight_noise(&self) -> Option<&WeightNoise> {
-        self.members[0].noise.as_ref()
+        self.members[0].noise.as_ref().map(|(n, _)| n)
     }
 
     /// Re-reads the log standard deviation after the weights were replaced.
@@ -129,7 +135,9 @@ impl Agent {
                     [self.envs, self.model.state_dim()],
                     &self.device,
                 );
-                let out = self.model.forward(&input, state, m.noise.as_ref());
+                let out = self
+                    .model
+                    .forward(&input, state, m.noise.as_ref().map(|(_, d)| d));
                 MemberOutput {
                     mean: out.mean.into_data().try_to_vec::<f32>().unwrap(),
                     value: out.value.into_data().try_to_vec::<f32>().unwrap(),

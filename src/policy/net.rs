@@ -16,6 +16,8 @@
 //!
 //! Bayesian layers act under a weight sample ε ([`WeightNoise`]) chosen by the caller: the
 //! rollout stores the sample it acted with and the PPO update evaluates under the same one.
+//! A sample is uploaded once per device ([`DeviceNoise`]) and reused by every forward and
+//! complexity cost under it.
 //!
 //! All map a *sequence* of observations `[T·B]` (row t·B + b) and the recurrent state of the B
 //! environments at its start to action means, values and the final state, so that a rollout
@@ -28,7 +30,6 @@ use burn::module::{Module, Param};
 use burn::prelude::*;
 
 use rand::Rng;
-use rand_distr::StandardNormal;
 
 use super::features::{BELIEF_FEATURES, HUMAN_FEATURES, Observations, ROBOT_FEATURES};
 use crate::config::{NetWidths, PolicyKind};
@@ -169,6 +170,12 @@ pub struct WeightNoise {
     layers: Vec<(Vec<f32>, Vec<f32>)>,
 }
 
+/// A [`WeightNoise`] uploaded to one device ([`ActorCritic::upload_noise`]).
+#[derive(Debug, Clone)]
+pub struct DeviceNoise {
+    layers: Vec<BayesNoise>,
+}
+
 /// The belief branch of the belief-aided kinds: belief slots → v_RB.
 #[derive(Module, Debug)]
 pub struct BeliefBranch {
@@ -249,29 +256,14 @@ impl BeliefBranch {
     }
 
     fn draw_noise(&self, rng: &mut impl Rng) -> Vec<(Vec<f32>, Vec<f32>)> {
-        self.bayes
-            .iter()
-            .map(|l| {
-                let [i, o] = l.dims();
-                let mut draw =
-                    |n: usize| -> Vec<f32> { (0..n).map(|_| rng.sample(StandardNormal)).collect() };
-                let w = draw(i * o);
-                (w, draw(o))
-            })
-            .collect()
+        self.bayes.iter().map(|l| l.sample_noise(rng)).collect()
     }
 
     fn upload(&self, noise: &WeightNoise, device: &Device) -> Vec<BayesNoise> {
         self.bayes
             .iter()
             .zip(&noise.layers)
-            .map(|(l, (w, b))| {
-                let [i, o] = l.dims();
-                BayesNoise {
-                    weight: tensor(w.clone(), [i, o], device),
-                    bias: tensor(b.clone(), [o], device),
-                }
-            })
+            .map(|(l, (w, b))| l.noise_from(w.clone(), b.clone(), device))
             .collect()
     }
 }
@@ -437,18 +429,28 @@ impl ActorCritic {
         })
     }
 
+    /// `noise` on `device`, for [`ActorCritic::forward`] and [`ActorCritic::complexity_cost`]
+    /// (it depends only on the layer shapes, so it stays valid when the weights change).
+    pub fn upload_noise(&self, noise: &WeightNoise, device: &Device) -> DeviceNoise {
+        DeviceNoise {
+            layers: self
+                .belief_branch()
+                .map_or_else(Vec::new, |b| b.upload(noise, device)),
+        }
+    }
+
     /// Σ over the Bayesian layers of log q(w | θ) − log p(w) for the sample `noise` (a scalar
     /// tensor; zero for deterministic networks).
     pub fn complexity_cost(
         &self,
-        noise: &WeightNoise,
+        noise: &DeviceNoise,
         prior: BayesPrior,
         device: &Device,
     ) -> Tensor<1> {
         let mut cost = Tensor::zeros([1], device);
         if let Some(branch) = self.belief_branch() {
-            for (layer, n) in branch.bayes.iter().zip(branch.upload(noise, device)) {
-                cost = cost + layer.complexity_cost(&n, prior);
+            for (layer, n) in branch.bayes.iter().zip(&noise.layers) {
+                cost = cost + layer.complexity_cost(n, prior);
             }
         }
         cost
@@ -460,16 +462,10 @@ impl ActorCritic {
         &self,
         input: &SeqInput,
         state: Tensor<2>,
-        noise: Option<&WeightNoise>,
+        noise: Option<&DeviceNoise>,
     ) -> SeqOutput {
         let (core, state) = match (&self.hh_attn, &self.dsrnn) {
-            (Some(net), _) => {
-                let uploaded = match (noise, net.belief.as_ref()) {
-                    (Some(n), Some(b)) => Some(b.upload(n, &state.device())),
-                    _ => None,
-                };
-                net.forward(input, state, uploaded.as_deref())
-            }
+            (Some(net), _) => net.forward(input, state, noise.map(|n| n.layers.as_slice())),
             (_, Some(net)) => net.forward(input, state),
             _ => unreachable!("an actor-critic has one architecture"),
         };
@@ -632,7 +628,9 @@ mod tests {
         let refs: Vec<&Observations> = steps.iter().collect();
         let b = steps[0].envs;
         let input = SeqInput::from_observations(&refs, &vec![true; steps.len() * b], device);
-        let out = model.forward(&input, Tensor::zeros([b, model.state_dim()], device), noise);
+        let noise = noise.map(|n| model.upload_noise(n, device));
+        let state = Tensor::zeros([b, model.state_dim()], device);
+        let out = model.forward(&input, state, noise.as_ref());
         let mut v = out.mean.into_data().try_to_vec::<f32>().unwrap();
         v.extend(out.value.into_data().try_to_vec::<f32>().unwrap());
         v

@@ -314,13 +314,17 @@ pub fn update(
     let mut order: Vec<usize> = (0..rollout.envs).collect();
     let mut sums = UpdateStats::default();
     let mut count = 0.0;
+    // The rollout's weight sample, uploaded once for every minibatch of every epoch.
+    let noise = rollout
+        .weight_noise
+        .as_ref()
+        .map(|n| model.upload_noise(n, device));
     let clip = cfg.clip;
     for _ in 0..cfg.epochs {
         order.shuffle(shuffle);
         for idx in order.chunks(per_batch) {
             let mb = gather(rollout, idx, &adv, &ret, state_dim, device);
-            let noise = rollout.weight_noise.as_ref();
-            let out = model.forward(&mb.input, mb.state, noise);
+            let out = model.forward(&mb.input, mb.state, noise.as_ref());
             let log_std = model.log_std.val();
             let new_log_probs = gaussian_log_prob(out.mean, log_std.clone(), mb.actions);
             let log_ratio = new_log_probs - mb.old_log_probs;
@@ -338,7 +342,7 @@ pub fn update(
             let entropy = gaussian_entropy(log_std);
             let mut loss = policy_loss.clone() + value_loss.clone() * cfg.value_coef
                 - entropy.clone() * cfg.entropy_coef;
-            if let Some(n) = noise {
+            if let Some(n) = &noise {
                 let cost = model.complexity_cost(n, complexity.prior, device);
                 sums.kl_bnn += f64::from(cost.clone().into_scalar::<f32>());
                 loss = loss + cost * complexity.coef;
@@ -539,7 +543,8 @@ mod tests {
             let zeros = vec![0.0; r.rewards.len()];
             let log_probs = |noise: Option<&WeightNoise>| -> Vec<f32> {
                 let mb = gather(&r, &idx, &zeros, &zeros, model.state_dim(), &device);
-                let out = model.forward(&mb.input, mb.state, noise);
+                let noise = noise.map(|n| model.upload_noise(n, &device));
+                let out = model.forward(&mb.input, mb.state, noise.as_ref());
                 gaussian_log_prob(out.mean, model.log_std.val(), mb.actions)
                     .into_data()
                     .try_to_vec::<f32>()
