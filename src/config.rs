@@ -277,10 +277,11 @@ pub enum EvalWeights {
 }
 
 impl EvalWeights {
-    /// Weight samples evaluated per step (the mean counts as one network).
-    pub fn members(self) -> usize {
+    /// Weight samples to draw (0: act with the mean weights).
+    pub fn samples(self) -> usize {
         match self {
-            EvalWeights::Mean | EvalWeights::Sample => 1,
+            EvalWeights::Mean => 0,
+            EvalWeights::Sample => 1,
             EvalWeights::MonteCarlo(n) => n,
         }
     }

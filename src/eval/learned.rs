@@ -16,7 +16,7 @@ use rayon::prelude::*;
 
 use super::metrics::EpisodeResult;
 use super::runner::EpisodeRunner;
-use crate::config::{Config, EvalWeights, Scenario};
+use crate::config::{Config, Scenario};
 use crate::policy::features::{ObservationBuilder, builder_for};
 use crate::policy::learned::{Agent, Decision};
 use crate::policy::net::{ActorCritic, WeightNoise};
@@ -29,16 +29,11 @@ pub const LOCKSTEP_ENVS: usize = 64;
 
 /// The weight samples a Bayesian network is evaluated with (`policy.bayes.eval_weights`):
 /// none for the mean weights (and for deterministic networks), else 1 or N samples drawn from
-/// `policy.bayes.eval_seed` — fixed for the whole evaluation, so every episode sees the same
-/// networks and results do not depend on which episodes run side by side.
+/// `policy.bayes.eval_seed` — fixed for the whole evaluation, so every episode meets the same
+/// networks whichever episodes run beside it.
 pub fn evaluation_weight_samples(config: &Config, model: &ActorCritic) -> Vec<WeightNoise> {
     let b = &config.policy.bayes;
-    let n = match b.eval_weights {
-        EvalWeights::Mean => 0,
-        EvalWeights::Sample => 1,
-        EvalWeights::MonteCarlo(n) => n,
-    };
-    (0..n as u64)
+    (0..b.eval_weights.samples() as u64)
         .filter_map(|i| {
             let mut rng = crate::sim::seeds::rng_from(mix64(b.eval_seed ^ EVAL_WEIGHTS_TAG), i);
             model.draw_weight_noise(&mut rng)
@@ -229,7 +224,7 @@ mod tests {
             let dir = tempfile::tempdir().unwrap();
             let (mut c, model) = tiny_trained(dir.path(), kind);
             // Two weight samples for the Bayesian kind: fixed for the whole evaluation.
-            c.policy.bayes.eval_weights = EvalWeights::MonteCarlo(2);
+            c.policy.bayes.eval_weights = crate::config::EvalWeights::MonteCarlo(2);
             let run = |episodes: usize| {
                 let mut c = c.clone();
                 c.eval.episodes = episodes;
