@@ -587,6 +587,34 @@ pub struct TrainConfig {
     pub threads: usize,
     /// Device of the PPO updates (acting and the predictor stay on the CPU).
     pub device: ComputeDevice,
+    /// Crowd-size curriculum (beyond the SPEC, empty by default = always `sim.human_count`):
+    /// a training episode that starts before a stage's `until_step` (environment steps of the
+    /// run) has that stage's number of humans; after the last stage, `sim.human_count`.
+    /// Validation and evaluation always use the full crowd.
+    pub curriculum: Vec<CurriculumStage>,
+}
+
+/// One stage of [`TrainConfig::curriculum`] (a `[[train.curriculum]]` table).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CurriculumStage {
+    /// Humans in the episodes of this stage (at most `sim.human_count`).
+    #[serde(deserialize_with = "whole_number")]
+    pub humans: usize,
+    /// The stage covers episodes starting before this global environment step.
+    #[serde(deserialize_with = "whole_number")]
+    pub until_step: usize,
+}
+
+impl TrainConfig {
+    /// Humans of a training episode that starts at `global_step`, for a full crowd of
+    /// `full_crowd` humans.
+    pub fn crowd_size(&self, global_step: u64, full_crowd: usize) -> usize {
+        self.curriculum
+            .iter()
+            .find(|s| global_step < s.until_step as u64)
+            .map_or(full_crowd, |s| s.humans)
+    }
 }
 
 impl Default for TrainConfig {
@@ -615,6 +643,7 @@ impl Default for TrainConfig {
             eval_episodes: 100,
             threads: 0,
             device: ComputeDevice::Cpu,
+            curriculum: Vec::new(),
         }
     }
 }
@@ -1206,6 +1235,23 @@ impl Config {
         c.count("train.checkpoint_every", t.checkpoint_every, 1, usize::MAX);
         c.count("train.eval_episodes", t.eval_episodes, 1, 1_000_000);
         c.count("train.threads", t.threads, 0, 1024);
+        let mut previous_end = 0;
+        for stage in &t.curriculum {
+            c.count(
+                "train.curriculum.humans",
+                stage.humans,
+                0,
+                self.sim.human_count,
+            );
+            if stage.until_step <= previous_end {
+                c.fail(
+                    "train.curriculum.until_step",
+                    stage.until_step.to_string(),
+                    format!("more than the previous stage's until_step ({previous_end})"),
+                );
+            }
+            previous_end = stage.until_step;
+        }
         match c.first {
             Some(v) => Err(v),
             None => Ok(()),
@@ -1302,5 +1348,33 @@ mod tests {
         c.eval.scenario = Scenario::Blink;
         let back = Config::parse(&c.to_toml(), "round-trip").unwrap();
         assert_eq!(back, c);
+    }
+
+    #[test]
+    fn curriculum_stages_pick_the_crowd_by_global_step_and_round_trip() {
+        let text = "[train]\n[[train.curriculum]]\nhumans = 0\nuntil_step = 1000\n\
+                    [[train.curriculum]]\nhumans = 5\nuntil_step = 3000\n";
+        let c = Config::parse(text, "x").unwrap();
+        c.validate().unwrap();
+        let t = &c.train;
+        assert_eq!(t.crowd_size(0, 20), 0);
+        assert_eq!(t.crowd_size(999, 20), 0);
+        assert_eq!(t.crowd_size(1000, 20), 5);
+        assert_eq!(t.crowd_size(2999, 20), 5);
+        assert_eq!(t.crowd_size(3000, 20), 20);
+        assert_eq!(Config::default().train.crowd_size(0, 20), 20);
+        assert_eq!(Config::parse(&c.to_toml(), "round-trip").unwrap(), c);
+    }
+
+    #[test]
+    fn bad_curriculum_stages_are_named() {
+        let stage =
+            |h: usize, u: usize| format!("[[train.curriculum]]\nhumans = {h}\nuntil_step = {u}\n");
+        let msg = parse_err(&stage(21, 100));
+        assert!(msg.contains("train.curriculum.humans"), "{msg}");
+        let msg = parse_err(&(stage(0, 100) + &stage(5, 100)));
+        assert!(msg.contains("train.curriculum.until_step"), "{msg}");
+        let msg = parse_err("[[train.curriculum]]\nhumans = 3\nuntil = 100\n");
+        assert!(msg.contains("until"), "{msg}");
     }
 }

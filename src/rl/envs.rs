@@ -64,6 +64,8 @@ pub struct TrainEnvs {
     pub final_obs: Observations,
     reward: RewardConfig,
     base_seed: u64,
+    /// Humans of the episodes begun from now on (the curriculum's current stage).
+    crowd_size: usize,
     pool: rayon::ThreadPool,
     /// Wall time spent in the simulator+sensor and in the predictor (s), for profiling.
     pub sim_seconds: f64,
@@ -101,6 +103,7 @@ impl TrainEnvs {
             builder,
             reward: config.reward.clone(),
             base_seed: config.train.seed,
+            crowd_size: config.sim.human_count,
             pool,
             sim_seconds: 0.0,
             predictor_seconds: 0.0,
@@ -123,6 +126,17 @@ impl TrainEnvs {
         )
     }
 
+    /// Episodes that begin from now on have `humans` humans (at most `sim.human_count`);
+    /// episodes under way keep theirs.
+    pub fn set_crowd_size(&mut self, humans: usize) {
+        self.crowd_size = humans;
+    }
+
+    /// The humans of each environment's current episode (saved beside the snapshots).
+    pub fn crowd_sizes(&self) -> Vec<usize> {
+        self.envs.iter().map(|e| e.world.crowd_size()).collect()
+    }
+
     pub fn snapshots(&self) -> Vec<EnvSnapshot> {
         self.envs.iter().map(|e| e.snapshot.clone()).collect()
     }
@@ -130,19 +144,22 @@ impl TrainEnvs {
     /// Starts every environment at its first episode.
     pub fn reset_all(&mut self) -> Result<()> {
         let snapshots = vec![EnvSnapshot::default(); self.envs.len()];
-        self.restore(&snapshots)
+        let crowds = vec![self.crowd_size; self.envs.len()];
+        self.restore(&snapshots, &crowds)
     }
 
-    /// Rebuilds every environment from its snapshot by replaying its episode's actions.
-    pub fn restore(&mut self, snapshots: &[EnvSnapshot]) -> Result<()> {
+    /// Rebuilds every environment from its snapshot by replaying its episode's actions in a
+    /// crowd of `crowds[e]` humans.
+    pub fn restore(&mut self, snapshots: &[EnvSnapshot], crowds: &[usize]) -> Result<()> {
         anyhow::ensure!(
-            snapshots.len() == self.envs.len(),
+            snapshots.len() == self.envs.len() && crowds.len() == self.envs.len(),
             "the checkpoint holds {} environments but train.envs = {}",
             snapshots.len(),
             self.envs.len()
         );
         for (e, snapshot) in snapshots.iter().enumerate() {
-            self.begin_episode(e, snapshot.episode);
+            self.envs[e].world.set_crowd_size(crowds[e]);
+            self.begin_episode_in_current_crowd(e, snapshot.episode);
             let env = &mut self.envs[e];
             env.snapshot = snapshot.clone();
             for a in &snapshot.actions {
@@ -167,6 +184,11 @@ impl TrainEnvs {
     /// Starts training episode `episode` in environment `e`: world, first scan, fresh
     /// observation history and an empty snapshot.
     fn begin_episode(&mut self, e: usize, episode: u64) {
+        self.envs[e].world.set_crowd_size(self.crowd_size);
+        self.begin_episode_in_current_crowd(e, episode);
+    }
+
+    fn begin_episode_in_current_crowd(&mut self, e: usize, episode: u64) {
         let seed = self.seed(e, episode);
         let env = &mut self.envs[e];
         env.snapshot = EnvSnapshot {
@@ -297,7 +319,7 @@ mod tests {
             a.step(&actions, &mut out).unwrap();
         }
         let mut b = envs(&c);
-        b.restore(&a.snapshots()).unwrap();
+        b.restore(&a.snapshots(), &a.crowd_sizes()).unwrap();
         assert_eq!(a.obs, b.obs);
         let actions = vec![0.5f32; 6];
         let mut out_b = StepResult::default();
@@ -305,6 +327,31 @@ mod tests {
         b.step(&actions, &mut out_b).unwrap();
         assert_eq!(out.rewards, out_b.rewards);
         assert_eq!(a.obs, b.obs);
+    }
+
+    #[test]
+    fn a_new_crowd_size_applies_to_episodes_that_begin_later_and_survives_restore() {
+        let mut c = config();
+        c.sim.time_limit_s = 1.0; // 4 steps
+        let mut a = envs(&c);
+        a.set_crowd_size(1);
+        let mut out = StepResult::default();
+        a.step(&[0.0; 6], &mut out).unwrap();
+        assert_eq!(
+            a.crowd_sizes(),
+            vec![4, 4, 4],
+            "episodes under way keep their crowd"
+        );
+        for _ in 0..4 {
+            a.step(&[0.0; 6], &mut out).unwrap();
+        }
+        assert_eq!(a.crowd_sizes(), vec![1, 1, 1]);
+        let visible = |e: &TrainEnvs| e.obs.mask.iter().filter(|&&m| m > 0.0).count();
+        assert!(visible(&a) <= 3, "at most one human per env is observed");
+        let mut b = envs(&c);
+        b.restore(&a.snapshots(), &a.crowd_sizes()).unwrap();
+        assert_eq!(a.obs, b.obs);
+        assert_eq!(b.crowd_sizes(), vec![1, 1, 1]);
     }
 
     #[test]

@@ -103,6 +103,39 @@ struct TrainState {
     recent: VecDeque<EpisodeEnd>,
     /// Training wall time of all runs up to this checkpoint (s).
     elapsed_s: f64,
+    /// Humans of each environment's current episode (`train.curriculum`).
+    crowds: Vec<usize>,
+}
+
+/// The training state as written before the curriculum existed (no `crowds`: every episode
+/// had the full crowd), so that the committed checkpoints of models/ still resume.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct TrainStateWithoutCrowds {
+    update: usize,
+    global_step: u64,
+    envs: Vec<EnvSnapshot>,
+    agent_state: Vec<f32>,
+    keep: Vec<bool>,
+    recent: VecDeque<EpisodeEnd>,
+    elapsed_s: f64,
+}
+
+impl TrainState {
+    fn decode(bytes: &[u8], full_crowd: usize) -> postcard::Result<TrainState> {
+        postcard::from_bytes::<TrainState>(bytes).or_else(|e| {
+            let old: TrainStateWithoutCrowds = postcard::from_bytes(bytes).map_err(|_| e)?;
+            Ok(TrainState {
+                crowds: vec![full_crowd; old.envs.len()],
+                update: old.update,
+                global_step: old.global_step,
+                envs: old.envs,
+                agent_state: old.agent_state,
+                keep: old.keep,
+                recent: old.recent,
+                elapsed_s: old.elapsed_s,
+            })
+        })
+    }
 }
 
 /// Files of a training folder.
@@ -306,7 +339,7 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
         );
         let bytes = std::fs::read(&paths.checkpoint_state)
             .with_context(|| format!("cannot read {}", paths.checkpoint_state.display()))?;
-        let s: TrainState = postcard::from_bytes(&bytes).with_context(|| {
+        let s = TrainState::decode(&bytes, config.sim.human_count).with_context(|| {
             format!(
                 "{} is not a training state of this version",
                 paths.checkpoint_state.display()
@@ -319,7 +352,7 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
                 paths.checkpoint_optim.display()
             )
         })?;
-        envs.restore(&s.envs)?;
+        envs.restore(&s.envs, &s.crowds)?;
         anyhow::ensure!(
             s.agent_state.len() == agent.state().len() && s.keep.len() == n,
             "{} does not match this network's recurrent state",
@@ -337,6 +370,7 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
                     .with_context(|| format!("cannot replace {}", p.display()))?;
             }
         }
+        envs.set_crowd_size(t.crowd_size(0, config.sim.human_count));
         envs.reset_all()?;
         TrainState {
             update: 0,
@@ -346,6 +380,7 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
             keep: vec![false; n],
             recent: VecDeque::new(),
             elapsed_s: 0.0,
+            crowds: Vec::new(),
         }
     };
 
@@ -376,6 +411,7 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
                            agent: &Agent|
      -> Result<()> {
         state.envs = envs.snapshots();
+        state.crowds = envs.crowd_sizes();
         state.agent_state = agent.state().to_vec();
         state.elapsed_s = elapsed_before + started.elapsed().as_secs_f64();
         crate::files::save_module(model, &paths.checkpoint_model)?;
@@ -405,6 +441,8 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
             break;
         }
         let update = state.update;
+        let crowd = t.crowd_size(state.global_step, config.sim.human_count);
+        envs.set_crowd_size(crowd);
         agent.model = for_acting(&model);
         agent.refresh_log_std();
         // Bayesian layers: one weight sample per `noise_every` updates, a function of the
@@ -484,8 +522,13 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
             },
         )?;
         bar.set_position(state.global_step);
+        let stage = if t.curriculum.is_empty() {
+            String::new()
+        } else {
+            format!("  {crowd} humans")
+        };
         bar.set_message(format!(
-            "SR {:.0}%  return {:.2}  {:.0} steps/s",
+            "SR {:.0}%  return {:.2}  {:.0} steps/s{stage}",
             100.0 * sr,
             ret,
             sps
@@ -644,6 +687,52 @@ pub(crate) mod tests {
                 "{kind:?}: the logs differ beyond the speed column"
             );
         }
+    }
+
+    #[test]
+    fn a_curriculum_changes_the_crowd_mid_run_and_resumes_exactly() {
+        use crate::config::CurriculumStage;
+        let dir = tempfile::tempdir().unwrap();
+        let with_stage = |out: &str| {
+            let mut c = tiny_config(&dir.path().join(out), PolicyKind::GstHhAttn);
+            // 24 steps per update: updates 0 and 1 start episodes with one human.
+            c.train.curriculum = vec![CurriculumStage {
+                humans: 1,
+                until_step: 48,
+            }];
+            c
+        };
+        let whole = with_stage("whole");
+        train(&whole, opts(false, None)).unwrap();
+        let split = with_stage("split");
+        train(&split, opts(false, Some(2))).unwrap();
+        train(&split, opts(true, None)).unwrap();
+        let a = fingerprint(&whole, &dir.path().join("whole/model.bpk"));
+        assert_eq!(a, fingerprint(&split, &dir.path().join("split/model.bpk")));
+        let plain = tiny_config(&dir.path().join("plain"), PolicyKind::GstHhAttn);
+        train(&plain, opts(false, None)).unwrap();
+        assert_ne!(
+            a,
+            fingerprint(&plain, &dir.path().join("plain/model.bpk")),
+            "the curriculum's smaller crowd changed nothing"
+        );
+    }
+
+    #[test]
+    fn a_training_state_written_before_the_curriculum_still_decodes() {
+        let old = TrainStateWithoutCrowds {
+            update: 3,
+            global_step: 72,
+            envs: vec![EnvSnapshot::default(); 2],
+            agent_state: vec![0.5; 4],
+            keep: vec![true, false],
+            recent: VecDeque::new(),
+            elapsed_s: 1.5,
+        };
+        let bytes = postcard::to_stdvec(&old).unwrap();
+        let s = TrainState::decode(&bytes, 20).unwrap();
+        assert_eq!((s.update, s.global_step, s.crowds), (3, 72, vec![20, 20]));
+        assert!(TrainState::decode(&bytes[..5], 20).is_err());
     }
 
     #[test]

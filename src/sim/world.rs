@@ -95,6 +95,8 @@ pub struct World {
     spawn_fallbacks: u32,
     scenario_rng: ChaCha8Rng,
     human_rngs: Vec<ChaCha8Rng>,
+    /// Humans spawned at the next reset (≤ `cfg.human_count`; a training curriculum lowers it).
+    crowd_size: usize,
     // Reused buffers: a step allocates nothing.
     orca_agents: Vec<OrcaAgent>,
     new_velocities: Vec<Vec2>,
@@ -124,6 +126,7 @@ impl World {
             spawn_fallbacks: 0,
             scenario_rng: rng_from(0, 0),
             human_rngs: (0..n).map(|i| rng_from(0, i as u64 + 1)).collect(),
+            crowd_size: n,
             orca_agents: Vec::with_capacity(n),
             new_velocities: vec![Vec2::ZERO; n],
             orca_ws: OrcaWorkspace::with_capacity(n),
@@ -165,7 +168,19 @@ impl World {
         self.spawn_fallbacks
     }
 
-    /// Starts the episode of `seed`: a pure function of (config, seed).
+    /// Episodes from the next [`World::reset`] on have `humans` humans (at most
+    /// `sim.human_count`, which bounds every buffer): slots `0..humans` of the full crowd, so
+    /// an episode is a pure function of (config, crowd size, seed).
+    pub fn set_crowd_size(&mut self, humans: usize) {
+        self.crowd_size = humans.min(self.cfg.human_count);
+    }
+
+    /// Humans spawned at each reset.
+    pub fn crowd_size(&self) -> usize {
+        self.crowd_size
+    }
+
+    /// Starts the episode of `seed`: a pure function of (config, crowd size, seed).
     pub fn reset(&mut self, seed: u64) {
         self.scenario_rng = rng_from(seed, 0);
         for (i, rng) in self.human_rngs.iter_mut().enumerate() {
@@ -195,7 +210,7 @@ impl World {
         self.robot.heading = (goal - start).angle();
 
         self.humans.clear();
-        for i in 0..self.cfg.human_count {
+        for i in 0..self.crowd_size {
             let human = self.spawn_circle_crossing(i, 0);
             self.humans.push(human);
         }
@@ -274,7 +289,7 @@ impl World {
             &self.orca_agents,
             &self.orca_params,
             &mut self.orca_ws,
-            &mut self.new_velocities,
+            &mut self.new_velocities[..self.humans.len()],
         );
     }
 
@@ -773,5 +788,27 @@ mod tests {
         assert!((human_pref_velocity(&h).norm() - 1.0).abs() < 1e-12);
         h.goal = Vec2::new(0.3, 0.4);
         assert_eq!(human_pref_velocity(&h), Vec2::new(0.3, 0.4));
+    }
+
+    #[test]
+    fn a_smaller_crowd_spawns_fewer_humans_from_the_next_reset_and_steps_them() {
+        let mut w = world(SimConfig::default(), 3);
+        w.set_crowd_size(5);
+        assert_eq!(w.humans.len(), 20, "the episode under way keeps its crowd");
+        w.reset(3);
+        assert_eq!(w.humans.len(), 5);
+        assert!(w.humans.iter().all(|h| h.generation == 0));
+        let before: Vec<Vec2> = w.humans.iter().map(|h| h.position).collect();
+        for _ in 0..40 {
+            w.step(Vec2::ZERO);
+        }
+        assert_eq!(w.humans.len(), 5);
+        assert!(w.humans.iter().zip(&before).all(|(h, p)| h.position != *p));
+        w.set_crowd_size(0);
+        w.reset(3);
+        assert!(w.humans.is_empty());
+        w.step(Vec2::new(1.0, 0.0));
+        w.set_crowd_size(99);
+        assert_eq!(w.crowd_size(), 20, "capped at sim.human_count");
     }
 }
