@@ -1,7 +1,11 @@
 //! What the SPEC §5 reward pays along the ORCA robot's episodes (a navigator that succeeds in
 //! ≈ 64 % of the episodes at FoV 270°): the return of each term, split by outcome. It shows
 //! whether the reward itself makes a successful crossing of the crowd worth more than an early
-//! collision — what PPO has to discover.
+//! collision — what PPO has to discover. R_bel (what the belief-aided kinds add) is computed
+//! from a belief tracker run beside the robot.
+//!
+//! Measured (200 validation episodes, FoV 270°): success +5.6 (danger zone −15.9, R_pred −0.6,
+//! R_bel −0.4, R_pot +12.4), collision −28.8.
 //!
 //! Run: `cargo run --release --example reward_budget [-- EPISODES [OFFSET]]` from the
 //! repository root (it loads models/gst). OFFSET is `reward.pred_exponent_offset` (SPEC 0,
@@ -22,8 +26,10 @@ struct Sums {
     terminal: f64,
     danger: f64,
     pred: f64,
+    bel: f64,
     pot: f64,
     pred_steps: usize,
+    bel_steps: usize,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -33,7 +39,8 @@ fn main() -> anyhow::Result<()> {
     if let Some(o) = args.get(2) {
         config.reward.pred_exponent_offset = o.parse()?;
     }
-    config.policy.kind = bnbrl::config::PolicyKind::GstHhAttn; // observations with predictions
+    // Observations with predictions and beliefs (R_bel is what the belief-aided kinds add).
+    config.policy.kind = bnbrl::config::PolicyKind::BnbrlPlus;
     let mut builder = builder_for(&config, 1)?;
     config.policy.kind = bnbrl::config::PolicyKind::Orca;
     let mut robot = policy::build(&config)?;
@@ -63,13 +70,22 @@ fn main() -> anyhow::Result<()> {
                     .iter()
                     .filter_map(|h| builder.predicted_track(0, h.id)),
             );
+            let discount = builder.belief_discount();
+            let bel = reward::belief_penalty(
+                cfg,
+                p,
+                builder.beliefs(0).map(|b| {
+                    let traj = b.trajectory.map(|q| [q.x as f32, q.y as f32]);
+                    (traj, b.weight(discount))
+                }),
+            );
             let facts = StepFacts {
                 outcome: report.outcome,
                 min_gap: report.min_gap,
                 goal_distance_before: before,
                 goal_distance_after: p.distance(world.robot.goal),
                 prediction_penalty: pred,
-                belief_penalty: 0.0,
+                belief_penalty: bel,
             };
             let r = reward::reward(cfg, &facts);
             s.steps += 1;
@@ -78,8 +94,10 @@ fn main() -> anyhow::Result<()> {
                 _ if report.min_gap < cfg.danger_dist => s.danger += r,
                 _ => {
                     s.pred += pred;
+                    s.bel += bel;
                     s.pred_steps += usize::from(pred < 0.0);
-                    s.pot += r - pred;
+                    s.bel_steps += usize::from(bel < 0.0);
+                    s.pot += r - pred - bel;
                 }
             }
             if let Some(o) = report.outcome {
@@ -97,15 +115,17 @@ fn main() -> anyhow::Result<()> {
         t.terminal += s.terminal;
         t.danger += s.danger;
         t.pred += s.pred;
+        t.bel += s.bel;
         t.pot += s.pot;
         t.pred_steps += s.pred_steps;
+        t.bel_steps += s.bel_steps;
     }
     println!(
         "ORCA robot, {episodes} validation episodes, FoV {}°, R_pred offset {}: mean return per episode by term",
         config.sensor.fov_deg, cfg.pred_exponent_offset
     );
     println!(
-        "outcome     episodes  steps  terminal  danger   R_pred   R_pot    total  (steps with R_pred < 0)"
+        "outcome     episodes  steps  terminal  danger   R_pred    R_bel   R_pot    total  (steps with R_pred < 0, R_bel < 0)"
     );
     for (name, t) in ["success", "collision", "timeout"].iter().zip(by_outcome) {
         if t.episodes == 0 {
@@ -113,15 +133,17 @@ fn main() -> anyhow::Result<()> {
         }
         let n = t.episodes as f64;
         println!(
-            "{name:<10} {:>9} {:>6.1} {:>9.2} {:>7.2} {:>8.2} {:>7.2} {:>8.2}  ({:.1} %)",
+            "{name:<10} {:>9} {:>6.1} {:>9.2} {:>7.2} {:>8.2} {:>8.2} {:>7.2} {:>8.2}  ({:.1} %, {:.1} %)",
             t.episodes,
             t.steps as f64 / n,
             t.terminal / n,
             t.danger / n,
             t.pred / n,
+            t.bel / n,
             t.pot / n,
-            (t.terminal + t.danger + t.pred + t.pot) / n,
-            100.0 * t.pred_steps as f64 / t.steps.max(1) as f64
+            (t.terminal + t.danger + t.pred + t.bel + t.pot) / n,
+            100.0 * t.pred_steps as f64 / t.steps.max(1) as f64,
+            100.0 * t.bel_steps as f64 / t.steps.max(1) as f64
         );
     }
     Ok(())
