@@ -171,6 +171,10 @@ pub struct PlotArgs {
     /// Blink CSV with Δ columns (scripts/fov_sweep.sh --blink writes results/blink.csv).
     #[arg(long, value_name = "CSV")]
     pub blink: Option<PathBuf>,
+    /// A training folder written by `bnbrl train`: redraws its learning_curve.svg from its
+    /// progress.csv, validation.csv and config.toml (curriculum stages marked).
+    #[arg(long, value_name = "DIR")]
+    pub run: Option<PathBuf>,
     /// Folder for fov_sweep.svg and blink.svg.
     #[arg(long, value_name = "DIR", default_value = "results/figures")]
     pub out: PathBuf,
@@ -682,9 +686,22 @@ fn run_predictor(action: &PredictorCommand) -> Result<()> {
 
 fn run_plot(args: &PlotArgs) -> Result<()> {
     anyhow::ensure!(
-        args.sweep.is_some() || args.blink.is_some(),
-        "nothing to plot: give --sweep CSV and/or --blink CSV"
+        args.sweep.is_some() || args.blink.is_some() || args.run.is_some(),
+        "nothing to plot: give --sweep CSV, --blink CSV and/or --run DIR"
     );
+    if let Some(dir) = &args.run {
+        let config = Config::load(&dir.join("config.toml")).with_context(|| {
+            format!(
+                "--run {}: expected a folder written by `bnbrl train` (config.toml, progress.csv)",
+                dir.display()
+            )
+        })?;
+        crate::rl::curve::write_run_curve(dir, &config)?;
+        say!("wrote {}", dir.join("learning_curve.svg").display());
+        if args.sweep.is_none() && args.blink.is_none() {
+            return Ok(());
+        }
+    }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
     if let Some(path) = &args.sweep {

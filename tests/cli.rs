@@ -621,3 +621,32 @@ fn plot_draws_the_sweep_and_blink_figures_from_eval_csvs() {
         &["bad.csv", "not an evaluation CSV"],
     );
 }
+
+#[test]
+fn plot_run_redraws_a_training_folders_learning_curve_with_its_curriculum() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    std::fs::create_dir_all(&run).unwrap();
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/dsrnn");
+    for f in ["config.toml", "progress.csv", "validation.csv"] {
+        std::fs::copy(shipped.join(f), run.join(f)).unwrap();
+    }
+    let out = bnbrl(&["plot", "--run", run.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let svg = std::fs::read_to_string(run.join("learning_curve.svg")).unwrap();
+    // The shipped DS-RNN trained with the crowd curriculum: its stages are labelled.
+    for label in [
+        "crowd curriculum",
+        "0 humans",
+        "15 humans",
+        "20 humans",
+        "validation",
+    ] {
+        assert!(svg.contains(label), "{label}");
+    }
+    let missing = dir.path().join("nothing");
+    fails_mentioning(
+        &bnbrl(&["plot", "--run", missing.to_str().unwrap()]),
+        &["nothing", "bnbrl train"],
+    );
+}

@@ -1,12 +1,41 @@
 //! The learning curve of a training folder as an SVG: success, collision and timeout rates of
 //! the recent training episodes (stochastic actions) against environment steps, and the
-//! validation success rate (mean action, validation seeds) where it was measured.
+//! validation success rate (mean action, validation seeds, full crowd) where it was measured,
+//! with the stages of a crowd curriculum marked (a dashed line at each stage's end).
 
 use std::path::Path;
 
 use anyhow::{Context, Result};
 use plotters::prelude::*;
 use serde::Deserialize;
+
+use crate::config::{Config, CurriculumStage};
+
+/// Draws the learning curve of the training folder `dir`, run with `config`, into
+/// `dir/learning_curve.svg` (what `bnbrl train` rewrites at every checkpoint and `bnbrl plot
+/// --run DIR` redraws).
+pub fn write_run_curve(dir: &Path, config: &Config) -> Result<()> {
+    let curriculum = if config.train.curriculum.is_empty() {
+        String::new()
+    } else {
+        ", crowd curriculum".to_string()
+    };
+    let title = format!(
+        "{} (FoV {}°, {} humans{curriculum}): learning curve",
+        config.policy.kind.name(),
+        config.sensor.fov_deg,
+        config.sim.human_count
+    );
+    // The full crowd after the last stage, labelled like the stages.
+    let mut stages = config.train.curriculum.clone();
+    if !stages.is_empty() {
+        stages.push(CurriculumStage {
+            humans: config.sim.human_count,
+            until_step: usize::MAX,
+        });
+    }
+    write_learning_curve(dir, &dir.join("learning_curve.svg"), &title, &stages)
+}
 
 #[derive(Debug, Deserialize)]
 struct ProgressPoint {
@@ -33,8 +62,14 @@ fn read<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<Vec<T>> {
         .collect()
 }
 
-/// Draws `progress.csv` (and `validation.csv` when present) of `dir` into `out`.
-pub fn write_learning_curve(dir: &Path, out: &Path, title: &str) -> Result<()> {
+/// Draws `progress.csv` (and `validation.csv` when present) of `dir` into `out`, marking the
+/// ends of the `curriculum` stages (each labelled with its crowd size).
+pub fn write_learning_curve(
+    dir: &Path,
+    out: &Path,
+    title: &str,
+    curriculum: &[CurriculumStage],
+) -> Result<()> {
     let progress: Vec<ProgressPoint> = read(&dir.join("progress.csv"))?;
     let validation: Vec<ValidationPoint> = read(&dir.join("validation.csv"))?;
     anyhow::ensure!(
@@ -65,6 +100,32 @@ pub fn write_learning_curve(dir: &Path, out: &Path, title: &str) -> Result<()> {
             .x_label_formatter(&|x| format!("{:.2e}", x))
             .draw()
             .map_err(err)?;
+        let mut stage_start = 0.0;
+        for stage in curriculum {
+            let end = stage.until_step as f64;
+            if stage_start >= max_step {
+                break;
+            }
+            let grey = RGBColor(150, 150, 150);
+            if end < max_step {
+                // Dashed: 20 segments of half the axis height each.
+                chart
+                    .draw_series((0..20).map(|i| {
+                        let y = f64::from(i) * 0.05;
+                        PathElement::new(vec![(end, y), (end, y + 0.025)], grey)
+                    }))
+                    .map_err(err)?;
+            }
+            let middle = 0.5 * (stage_start + end.min(max_step));
+            chart
+                .draw_series(std::iter::once(Text::new(
+                    format!("{} humans", stage.humans),
+                    (middle, 0.98),
+                    ("sans-serif", 12).into_font().color(&grey),
+                )))
+                .map_err(err)?;
+            stage_start = end;
+        }
         let finite = |v: f64| v.is_finite();
         type Column = fn(&ProgressPoint) -> f64;
         let series: [(&str, RGBColor, Column); 3] = [
@@ -94,7 +155,7 @@ pub fn write_learning_curve(dir: &Path, out: &Path, title: &str) -> Result<()> {
                         .map(|v| Circle::new((v.global_step, v.success_rate), 4, blue.filled())),
                 )
                 .map_err(err)?
-                .label("validation success (mean action)")
+                .label("validation success (mean action, full crowd)")
                 .legend(move |(x, y)| Circle::new((x + 9, y), 4, blue.filled()));
         }
         chart
@@ -117,7 +178,7 @@ mod tests {
     fn curve_draws_every_series_and_rejects_an_empty_log() {
         let dir = tempfile::tempdir().unwrap();
         let out = dir.path().join("curve.svg");
-        assert!(write_learning_curve(dir.path(), &out, "t").is_err());
+        assert!(write_learning_curve(dir.path(), &out, "t", &[]).is_err());
         std::fs::write(
             dir.path().join("progress.csv"),
             "update,global_step,success_rate,collision_rate,timeout_rate\n\
@@ -129,10 +190,27 @@ mod tests {
             "update,global_step,success_rate\n2,960,0.4\n",
         )
         .unwrap();
-        write_learning_curve(dir.path(), &out, "t").unwrap();
+        write_learning_curve(dir.path(), &out, "t", &[]).unwrap();
         let svg = std::fs::read_to_string(&out).unwrap();
         for label in ["success", "collision", "timeout", "validation"] {
             assert!(svg.contains(label), "{label}");
         }
+        assert!(!svg.contains("humans"), "no curriculum, no stage labels");
+        let stages = [
+            CurriculumStage {
+                humans: 0,
+                until_step: 700,
+            },
+            CurriculumStage {
+                humans: 7,
+                until_step: 5000,
+            },
+        ];
+        write_learning_curve(dir.path(), &out, "t", &stages).unwrap();
+        let svg = std::fs::read_to_string(&out).unwrap();
+        assert!(
+            svg.contains("0 humans") && svg.contains("7 humans"),
+            "stage labels"
+        );
     }
 }

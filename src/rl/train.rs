@@ -395,12 +395,6 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
     bar.set_prefix(format!("training {}", config.policy.kind.name()));
     bar.set_position(state.global_step);
 
-    let curve_title = format!(
-        "{} (FoV {}°, {} humans): learning curve",
-        config.policy.kind.name(),
-        config.sensor.fov_deg,
-        config.sim.human_count
-    );
     let started = Instant::now();
     let elapsed_before = state.elapsed_s;
     // Completes the state with what lives outside it and writes the whole checkpoint.
@@ -419,7 +413,7 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
         crate::files::write_atomic(&paths.checkpoint_state, postcard::to_stdvec(&*state)?)?;
         crate::files::save_module(model, &paths.model)?;
         if state.update > 0 {
-            super::curve::write_learning_curve(dir, &paths.curve, &curve_title)?;
+            super::curve::write_run_curve(dir, config)?;
         }
         Ok(())
     };
