@@ -108,6 +108,10 @@ pub struct TrainArgs {
     /// per FoV of the sweep).
     #[arg(long, value_name = "DEG", allow_negative_numbers = true)]
     pub fov: Option<f64>,
+    /// Train in the full crowd from the first step, ignoring `train.curriculum` (e.g. to
+    /// measure throughput at sim.human_count humans).
+    #[arg(long)]
+    pub no_curriculum: bool,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -364,6 +368,9 @@ fn run_train(args: &TrainArgs) -> Result<()> {
     if let Some(fov) = args.fov {
         config.sensor.fov_deg = fov;
         flags.push(("sensor.fov_deg", "--fov"));
+    }
+    if args.no_curriculum {
+        config.train.curriculum.clear();
     }
     validate_with_flags(&config, &args.config.display().to_string(), &flags)?;
     let mut val_config = config.clone();

@@ -650,3 +650,36 @@ fn plot_run_redraws_a_training_folders_learning_curve_with_its_curriculum() {
         &["nothing", "bnbrl train"],
     );
 }
+
+#[test]
+fn no_curriculum_trains_the_full_crowd_and_saves_the_config_without_stages() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = tiny_train_config(dir.path(), "dsrnn");
+    let mut text = std::fs::read_to_string(&config).unwrap();
+    text.push_str("[[train.curriculum]]\nhumans = 0\nuntil_step = 1000000\n");
+    std::fs::write(&config, text).unwrap();
+    let saved =
+        |run: &str| std::fs::read_to_string(dir.path().join(run).join("config.toml")).unwrap();
+    for (run, flag) in [("staged", None), ("full", Some("--no-curriculum"))] {
+        let out_dir = dir.path().join(run);
+        let mut args = vec![
+            "train",
+            "--config",
+            config.to_str().unwrap(),
+            "--out",
+            out_dir.to_str().unwrap(),
+            "--max-updates",
+            "1",
+            "--quiet",
+        ];
+        args.extend(flag);
+        let out = bnbrl(&args);
+        assert!(out.status.success(), "{run}: {}", stderr(&out));
+    }
+    assert!(saved("staged").contains("[[train.curriculum]]"));
+    assert!(
+        saved("full").contains("curriculum = []"),
+        "{}",
+        saved("full")
+    );
+}
