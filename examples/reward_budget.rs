@@ -70,15 +70,7 @@ fn main() -> anyhow::Result<()> {
                     .iter()
                     .filter_map(|h| builder.predicted_track(0, h.id)),
             );
-            let discount = builder.belief_discount();
-            let bel = reward::belief_penalty(
-                cfg,
-                p,
-                builder.beliefs(0).map(|b| {
-                    let traj = b.trajectory.map(|q| [q.x as f32, q.y as f32]);
-                    (traj, b.weight(discount))
-                }),
-            );
+            let bel = reward::belief_penalty(cfg, p, builder.weighted_belief_tracks(0));
             let facts = StepFacts {
                 outcome: report.outcome,
                 min_gap: report.min_gap,

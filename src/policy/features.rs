@@ -201,8 +201,21 @@ impl ObservationBuilder {
             .flat_map(move |b| b.trackers[env].beliefs())
     }
 
+    /// Environment `env`'s believed trajectories with their weights γ_bel^age: what R_bel
+    /// scores (nothing without belief tracking).
+    pub fn weighted_belief_tracks(
+        &self,
+        env: usize,
+    ) -> impl Iterator<Item = ([[f32; 2]; HORIZON], f64)> + '_ {
+        let discount = self.belief_discount();
+        self.beliefs(env).map(move |b| {
+            let track = b.trajectory.map(|p| [p.x as f32, p.y as f32]);
+            (track, b.weight(discount))
+        })
+    }
+
     /// γ_bel of the trackers (1 without belief tracking).
-    pub fn belief_discount(&self) -> f64 {
+    fn belief_discount(&self) -> f64 {
         self.beliefs.as_ref().map_or(1.0, |b| b.setup.discount)
     }
 

@@ -108,7 +108,7 @@ pub fn write_learning_curve(
             }
             let grey = RGBColor(150, 150, 150);
             if end < max_step {
-                // Dashed: 20 segments of half the axis height each.
+                // Dashed: 20 dashes, each half of its 0.05 slot of the unit-height axis.
                 chart
                     .draw_series((0..20).map(|i| {
                         let y = f64::from(i) * 0.05;

@@ -158,8 +158,7 @@ impl TrainEnvs {
             self.envs.len()
         );
         for (e, snapshot) in snapshots.iter().enumerate() {
-            self.envs[e].world.set_crowd_size(crowds[e]);
-            self.begin_episode_in_current_crowd(e, snapshot.episode);
+            self.begin_episode(e, snapshot.episode, crowds[e]);
             let env = &mut self.envs[e];
             env.snapshot = snapshot.clone();
             for a in &snapshot.actions {
@@ -181,16 +180,12 @@ impl TrainEnvs {
         Ok(())
     }
 
-    /// Starts training episode `episode` in environment `e`: world, first scan, fresh
-    /// observation history and an empty snapshot.
-    fn begin_episode(&mut self, e: usize, episode: u64) {
-        self.envs[e].world.set_crowd_size(self.crowd_size);
-        self.begin_episode_in_current_crowd(e, episode);
-    }
-
-    fn begin_episode_in_current_crowd(&mut self, e: usize, episode: u64) {
+    /// Starts training episode `episode` in environment `e` with `crowd` humans: world, first
+    /// scan, fresh observation history and an empty snapshot.
+    fn begin_episode(&mut self, e: usize, episode: u64, crowd: usize) {
         let seed = self.seed(e, episode);
         let env = &mut self.envs[e];
+        env.world.set_crowd_size(crowd);
         env.snapshot = EnvSnapshot {
             episode,
             actions: Vec::new(),
@@ -245,15 +240,8 @@ impl TrainEnvs {
                 0.0
             };
             // R_bel: every believed trajectory of the new observation (belief-aided kinds).
-            let discount = self.builder.belief_discount();
-            let belief_penalty = reward::belief_penalty(
-                &self.reward,
-                robot,
-                self.builder.beliefs(e).map(|b| {
-                    let traj = b.trajectory.map(|p| [p.x as f32, p.y as f32]);
-                    (traj, b.weight(discount))
-                }),
-            );
+            let belief_penalty =
+                reward::belief_penalty(&self.reward, robot, self.builder.weighted_belief_tracks(e));
             let r = reward::reward(
                 &self.reward,
                 &StepFacts {
@@ -281,7 +269,7 @@ impl TrainEnvs {
                 episode_return: self.envs[e].snapshot.episode_return,
                 steps: self.envs[e].world.steps(),
             });
-            self.begin_episode(e, self.envs[e].snapshot.episode + 1);
+            self.begin_episode(e, self.envs[e].snapshot.episode + 1, self.crowd_size);
             let env = &self.envs[e];
             self.builder
                 .write(e, &Observation::new(&env.world, &env.scan), &mut self.obs);
