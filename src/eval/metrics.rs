@@ -27,6 +27,9 @@ pub struct EpisodeResult {
     pub intrusion_min_dist_sum: f64,
     /// Smallest robot–human gap over the episode (m, edge to edge; negative on collision).
     pub min_gap: f64,
+    /// The episode ended in a collision with a human the sensor did not detect in the scan
+    /// the robot acted on (a blind-spot, out-of-range or blink collision).
+    pub collided_unseen: bool,
 }
 
 impl EpisodeResult {
@@ -47,6 +50,8 @@ pub struct Summary {
     pub sr_pct: f64,
     pub sr_ci_pct: (f64, f64),
     pub cr_pct: f64,
+    /// Episodes ending in a collision with a human undetected at the robot's last decision.
+    pub cr_unseen_pct: f64,
     pub tr_pct: f64,
     /// Mean time to goal over successful episodes (s); `None` without successes.
     pub nt_s: Option<f64>,
@@ -100,6 +105,7 @@ pub fn summarize(results: &[EpisodeResult]) -> Summary {
         sr_pct: pct(successes),
         sr_ci_pct: (100.0 * lo, 100.0 * hi),
         cr_pct: pct(count(Outcome::Collision)),
+        cr_unseen_pct: pct(results.iter().filter(|r| r.collided_unseen).count()),
         tr_pct: pct(count(Outcome::Timeout)),
         nt_s: mean(succeeded().map(|r| r.time_s)),
         pl_m: mean(succeeded().map(|r| r.path_length)),
@@ -133,10 +139,15 @@ pub struct EvalRow {
     pub delta_pl_m: Option<f64>,
     pub delta_itr_pct: Option<f64>,
     pub delta_intrusion_min_dist_m: Option<f64>,
+    /// Collisions with an undetected human (%); last so that older CSVs without it still load.
+    #[serde(default)]
+    pub cr_unseen_pct: Option<f64>,
+    #[serde(default)]
+    pub delta_cr_unseen_pct: Option<f64>,
 }
 
 /// The CSV header, kept stable for scripts (checked by a test).
-pub const CSV_HEADER: &str = "policy,scenario,fov_deg,episodes,seed,sr_pct,sr_ci_low_pct,sr_ci_high_pct,cr_pct,tr_pct,nt_s,pl_m,itr_pct,intrusion_min_dist_m,delta_sr_pct,delta_cr_pct,delta_tr_pct,delta_nt_s,delta_pl_m,delta_itr_pct,delta_intrusion_min_dist_m";
+pub const CSV_HEADER: &str = "policy,scenario,fov_deg,episodes,seed,sr_pct,sr_ci_low_pct,sr_ci_high_pct,cr_pct,tr_pct,nt_s,pl_m,itr_pct,intrusion_min_dist_m,delta_sr_pct,delta_cr_pct,delta_tr_pct,delta_nt_s,delta_pl_m,delta_itr_pct,delta_intrusion_min_dist_m,cr_unseen_pct,delta_cr_unseen_pct";
 
 fn diff(a: Option<f64>, b: Option<f64>) -> Option<f64> {
     Some(a? - b?)
@@ -166,6 +177,8 @@ impl EvalRow {
             delta_pl_m: None,
             delta_itr_pct: None,
             delta_intrusion_min_dist_m: None,
+            cr_unseen_pct: Some(s.cr_unseen_pct),
+            delta_cr_unseen_pct: None,
         }
     }
 
@@ -179,6 +192,7 @@ impl EvalRow {
         self.delta_itr_pct = Some(self.itr_pct - reference.itr_pct);
         self.delta_intrusion_min_dist_m =
             diff(self.intrusion_min_dist_m, reference.intrusion_min_dist_m);
+        self.delta_cr_unseen_pct = diff(self.cr_unseen_pct, reference.cr_unseen_pct);
         self
     }
 }
@@ -205,6 +219,7 @@ mod tests {
             intrusion_steps,
             intrusion_min_dist_sum: dist_sum,
             min_gap: 1.0,
+            collided_unseen: false,
         }
     }
 
@@ -244,6 +259,36 @@ mod tests {
     }
 
     #[test]
+    fn unseen_collisions_are_a_share_of_all_episodes() {
+        let mut unseen = episode(Outcome::Collision, 20, 5.0, 0, 0.0);
+        unseen.collided_unseen = true;
+        let results = [
+            unseen,
+            episode(Outcome::Collision, 20, 5.0, 0, 0.0),
+            episode(Outcome::Success, 40, 11.0, 0, 0.0),
+            episode(Outcome::Timeout, 200, 30.0, 0, 0.0),
+        ];
+        let s = summarize(&results);
+        assert_eq!((s.cr_pct, s.cr_unseen_pct), (50.0, 25.0));
+        let row = EvalRow::new("orca", "standard", 270.0, 0, &s);
+        assert_eq!(row.cr_unseen_pct, Some(25.0));
+        let blink = EvalRow::new("orca", "blink", 270.0, 0, &summarize(&results[..2]))
+            .with_deltas_against(&row);
+        assert_eq!(blink.delta_cr_unseen_pct, Some(25.0));
+    }
+
+    #[test]
+    fn rows_written_before_the_unseen_column_still_load() {
+        let old = "policy,scenario,fov_deg,episodes,seed,sr_pct,sr_ci_low_pct,sr_ci_high_pct,cr_pct,tr_pct,nt_s,pl_m,itr_pct,intrusion_min_dist_m,delta_sr_pct,delta_cr_pct,delta_tr_pct,delta_nt_s,delta_pl_m,delta_itr_pct,delta_intrusion_min_dist_m\norca,standard,270.0,500,0,63.8,59.5,67.9,35.6,0.6,16.7,13.1,7.1,0.42,,,,,,,\n";
+        let rows: Vec<EvalRow> = csv::Reader::from_reader(old.as_bytes())
+            .deserialize()
+            .collect::<Result<_, _>>()
+            .unwrap();
+        assert_eq!(rows[0].cr_pct, 35.6);
+        assert_eq!(rows[0].cr_unseen_pct, None);
+    }
+
+    #[test]
     fn no_successes_leave_nt_and_pl_empty() {
         let s = summarize(&[episode(Outcome::Collision, 10, 2.0, 0, 0.0)]);
         assert_eq!((s.nt_s, s.pl_m, s.intrusion_min_dist_m), (None, None, None));
@@ -256,16 +301,21 @@ mod tests {
             "standard",
             270.0,
             0,
-            &summarize(&[episode(Outcome::Success, 4, 1.0, 0, 0.0)]),
+            &summarize(&[episode(Outcome::Success, 4, 1.0, 1, 0.2)]),
         );
         let mut w = csv::Writer::from_writer(vec![]);
         w.serialize(&row).unwrap();
         let text = String::from_utf8(w.into_inner().unwrap()).unwrap();
         assert_eq!(text.lines().next().unwrap(), CSV_HEADER);
-        assert!(
-            text.lines().nth(1).unwrap().ends_with(",,,,,,,"),
-            "standard rows leave the Δ columns empty"
-        );
+        let fields: Vec<&str> = text.lines().nth(1).unwrap().split(',').collect();
+        let header: Vec<&str> = CSV_HEADER.split(',').collect();
+        for (name, value) in header.iter().zip(&fields) {
+            assert_eq!(
+                value.is_empty(),
+                name.starts_with("delta_"),
+                "standard rows fill every column but the Δ ones ({name} = {value:?})"
+            );
+        }
     }
 
     #[test]

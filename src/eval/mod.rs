@@ -239,12 +239,13 @@ pub fn format_table(rows: &[EvalRow]) -> String {
         .unwrap_or(0)
         .max(12);
     out.push_str(&format!(
-        "{:<w$} {:<9} {:>5} {:>21} {:>6} {:>6} {:>7} {:>7} {:>6} {:>8} {:>9}\n",
+        "{:<w$} {:<9} {:>5} {:>21} {:>6} {:>7} {:>6} {:>7} {:>7} {:>6} {:>8} {:>9}\n",
         "policy",
         "scenario",
         "FoV",
         "SR % [95% CI]",
         "CR %",
+        "CR-u %",
         "TR %",
         "NT s",
         "PL m",
@@ -261,7 +262,7 @@ pub fn format_table(rows: &[EvalRow]) -> String {
             _ => None,
         };
         out.push_str(&format!(
-            "{:<w$} {:<9} {:>5} {:>21} {:>6.1} {:>6.1} {:>7} {:>7} {:>6.2} {:>8} {:>9}\n",
+            "{:<w$} {:<9} {:>5} {:>21} {:>6.1} {:>7} {:>6.1} {:>7} {:>7} {:>6.2} {:>8} {:>9}\n",
             r.policy,
             r.scenario,
             r.fov_deg,
@@ -270,6 +271,7 @@ pub fn format_table(rows: &[EvalRow]) -> String {
                 r.sr_pct, r.sr_ci_low_pct, r.sr_ci_high_pct
             ),
             r.cr_pct,
+            opt(r.cr_unseen_pct, 1),
             r.tr_pct,
             opt(r.nt_s, 2),
             opt(r.pl_m, 2),
@@ -279,12 +281,13 @@ pub fn format_table(rows: &[EvalRow]) -> String {
         ));
         if r.delta_sr_pct.is_some() {
             out.push_str(&format!(
-                "{:<w$} {:<9} {:>5} {:>21} {:>6} {:>6} {:>7} {:>7} {:>6} {:>8}\n",
+                "{:<w$} {:<9} {:>5} {:>21} {:>6} {:>7} {:>6} {:>7} {:>7} {:>6} {:>8}\n",
                 "",
                 "Δ vs std",
                 "",
                 signed(r.delta_sr_pct, 1),
                 signed(r.delta_cr_pct, 1),
+                signed(r.delta_cr_unseen_pct, 1),
                 signed(r.delta_tr_pct, 1),
                 signed(r.delta_nt_s, 2),
                 signed(r.delta_pl_m, 2),
@@ -368,6 +371,7 @@ mod tests {
             intrusion_steps: 0,
             intrusion_min_dist_sum: 0.0,
             min_gap: 0.5,
+            collided_unseen: false,
         }];
         let row = EvalRow::new("orca", "standard", 270.0, 0, &metrics::summarize(&results));
         write_rows(&path, std::slice::from_ref(&row), true).unwrap();

@@ -17,6 +17,8 @@ pub struct EpisodeRunner {
     intrusion: IntrusionTracker,
     path_length: f64,
     min_gap: f64,
+    /// On a collision: whether the human hit was undetected in the scan the robot acted on.
+    collided_unseen: bool,
     recording: Option<Recording>,
 }
 
@@ -29,6 +31,7 @@ impl EpisodeRunner {
             intrusion: IntrusionTracker::new(config.sim.human_count),
             path_length: 0.0,
             min_gap: f64::INFINITY,
+            collided_unseen: false,
             recording: record.then(Recording::default),
             world,
         }
@@ -48,6 +51,7 @@ impl EpisodeRunner {
         self.intrusion.reset();
         self.path_length = 0.0;
         self.min_gap = f64::INFINITY;
+        self.collided_unseen = false;
         self.lidar.scan(&self.world, &mut self.scan);
         if let Some(r) = &mut self.recording {
             r.clear();
@@ -68,6 +72,10 @@ impl EpisodeRunner {
         self.intrusion.observe(&self.world.humans);
         self.path_length += report.robot_distance;
         self.min_gap = self.min_gap.min(report.min_gap);
+        // `self.scan` is still the scan the action was chosen on.
+        if let Some(i) = report.collided_with {
+            self.collided_unseen = !self.scan.detected.get(i).copied().unwrap_or(false);
+        }
         self.lidar.scan(&self.world, &mut self.scan);
         if let Some(r) = &mut self.recording {
             r.push_state(&self.world, &self.scan);
@@ -102,6 +110,7 @@ impl EpisodeRunner {
             intrusion_steps: self.intrusion.intrusion_steps,
             intrusion_min_dist_sum: self.intrusion.min_dist_sum,
             min_gap: self.min_gap,
+            collided_unseen: outcome == Outcome::Collision && self.collided_unseen,
         }
     }
 
@@ -164,6 +173,52 @@ mod tests {
         used.run(p.as_mut(), 1, 6);
         let b = used.run(p.as_mut(), 3, 99);
         assert_eq!(a, b);
+    }
+
+    /// A runner whose robot at the origin faces +x with human 0 standing 0.7 m away at
+    /// `bearing` (rad) and human 1 far away, rescanned.
+    fn runner_with_human_at(bearing: f64) -> EpisodeRunner {
+        let mut config = Config::default();
+        config.sim.human_count = 2;
+        config.sim.goal_change_interval_s = 0.0;
+        config.sim.respawn_at_goal = false;
+        let mut runner = EpisodeRunner::new(&config, Scenario::Standard, false);
+        runner.reset(1);
+        let w = &mut runner.world;
+        w.robot.position = Vec2::ZERO;
+        w.robot.heading = 0.0;
+        w.robot.goal = Vec2::new(0.0, 6.0);
+        let spots = [
+            Vec2::new(0.7 * bearing.cos(), 0.7 * bearing.sin()),
+            Vec2::new(-5.0, -5.0),
+        ];
+        for (h, p) in w.humans.iter_mut().zip(spots) {
+            h.position = p;
+            h.goal = p;
+            h.velocity = Vec2::ZERO;
+            h.radius = 0.3;
+        }
+        runner.lidar.scan(&runner.world, &mut runner.scan);
+        runner
+    }
+
+    #[test]
+    fn collision_with_a_human_behind_the_fov_counts_as_unseen() {
+        // 270° FoV: a human straight behind is in the blind spot; the robot backs into it.
+        let mut behind = runner_with_human_at(std::f64::consts::PI);
+        assert!(!behind.scan.detected[0]);
+        assert_eq!(behind.step(Vec2::new(-1.0, 0.0)), Some(Outcome::Collision));
+        let r = behind.finish(0, 1);
+        assert!(r.collided_unseen);
+        // A human straight ahead is detected: driving into it is a seen collision.
+        let mut ahead = runner_with_human_at(0.0);
+        assert!(ahead.scan.detected[0]);
+        assert_eq!(ahead.step(Vec2::new(1.0, 0.0)), Some(Outcome::Collision));
+        assert!(!ahead.finish(0, 1).collided_unseen);
+        // Not colliding leaves the flag clear.
+        let mut away = runner_with_human_at(std::f64::consts::PI);
+        assert_eq!(away.step(Vec2::new(1.0, 0.0)), None);
+        assert!(!away.collided_unseen);
     }
 
     #[test]

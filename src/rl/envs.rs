@@ -87,6 +87,7 @@ impl TrainEnvs {
                     outcome: None,
                     min_gap: f64::INFINITY,
                     robot_distance: 0.0,
+                    collided_with: None,
                 },
                 goal_distance_before: 0.0,
             })

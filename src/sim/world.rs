@@ -81,6 +81,8 @@ pub struct StepReport {
     pub min_gap: f64,
     /// Distance travelled by the robot during the step (m).
     pub robot_distance: f64,
+    /// On a collision: the slot of the human the robot touched first during the step.
+    pub collided_with: Option<usize>,
 }
 
 pub struct World {
@@ -331,6 +333,7 @@ impl World {
                 outcome: Some(outcome),
                 min_gap: f64::INFINITY,
                 robot_distance: 0.0,
+                collided_with: None,
             };
         }
         let dt = self.cfg.dt;
@@ -342,14 +345,17 @@ impl World {
             Vec2::ZERO
         };
 
-        let mut collision_time: Option<f64> = None;
+        // (time of first contact within the step (s), human slot).
+        let mut first_contact: Option<(f64, usize)> = None;
         let mut min_gap = f64::INFINITY;
-        for (h, v_h) in self.humans.iter().zip(&self.new_velocities) {
+        for (i, (h, v_h)) in self.humans.iter().zip(&self.new_velocities).enumerate() {
             let rel_p = h.position - self.robot.position;
             let rel_v = *v_h - v_robot;
             let reach = h.radius + self.robot.radius;
-            if let Some(s) = first_entry_time(rel_p, rel_v, reach, dt) {
-                collision_time = Some(collision_time.map_or(s, |c: f64| c.min(s)));
+            if let Some(s) = first_entry_time(rel_p, rel_v, reach, dt)
+                && first_contact.is_none_or(|(c, _)| s < c)
+            {
+                first_contact = Some((s, i));
             }
             min_gap = min_gap.min(closest_approach(rel_p, rel_v, dt) - reach);
         }
@@ -367,6 +373,7 @@ impl World {
         }
         self.advance_crowd();
 
+        let collision_time = first_contact.map(|(s, _)| s);
         self.outcome = match (collision_time, goal_time) {
             (Some(c), Some(g)) if g < c => Some(Outcome::Success),
             (Some(_), _) => Some(Outcome::Collision),
@@ -378,6 +385,9 @@ impl World {
             outcome: self.outcome,
             min_gap,
             robot_distance: v_robot.norm() * dt,
+            collided_with: first_contact
+                .filter(|_| self.outcome == Some(Outcome::Collision))
+                .map(|(_, i)| i),
         }
     }
 
@@ -635,6 +645,33 @@ mod tests {
             w.robot.position.distance(w.humans[0].position) - 0.6 > 0.0,
             "end points do not overlap"
         );
+    }
+
+    #[test]
+    fn a_collision_names_the_human_touched_first() {
+        let cfg = SimConfig {
+            human_count: 2,
+            goal_change_interval_s: 0.0,
+            respawn_at_goal: false,
+            ..SimConfig::default()
+        };
+        let mut w = world(cfg, 3);
+        w.robot.position = Vec2::ZERO;
+        w.robot.goal = Vec2::new(-5.0, 5.0);
+        w.robot.v_max = 8.0;
+        // Both lie on the robot's path; slot 1 is nearer, so it is touched first.
+        w.humans[0] = standing_human(Vec2::new(1.5, 0.0));
+        w.humans[1] = standing_human(Vec2::new(0.9, 0.0));
+        let report = w.step(Vec2::new(8.0, 0.0));
+        assert_eq!(report.outcome, Some(Outcome::Collision));
+        assert_eq!(report.collided_with, Some(1));
+        // No collision, no human named.
+        let mut w = scripted(
+            standing_human(Vec2::new(-5.0, -5.0)),
+            Vec2::ZERO,
+            Vec2::new(5.0, 5.0),
+        );
+        assert_eq!(w.step(Vec2::new(1.0, 0.0)).collided_with, None);
     }
 
     #[test]
