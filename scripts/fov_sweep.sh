@@ -79,8 +79,32 @@ job_commands() {
   done
 }
 
+# Every part must carry the same CSV header (parts written by an older bnbrl have fewer
+# columns; concatenating them would give a file no reader accepts).
+check_header() {
+  local part="$1" header
+  header="$(head -n 1 "$part")"
+  if [ -z "${expected_header:-}" ]; then expected_header="$header"; return; fi
+  if [ "$header" != "$expected_header" ]; then
+    echo "$part has a different CSV header from the other parts (written by another bnbrl version?); re-run its job" >&2
+    exit 1
+  fi
+}
+
 merge() {
   mkdir -p "$(dirname "$out")"
+  expected_header=""
+  for policy in $policies; do
+    for fov in $fovs; do
+      local part="$parts/${policy}_fov${fov}.csv"
+      [ -f "$part" ] || { echo "missing $part (run its job first)" >&2; exit 1; }
+      check_header "$part"
+    done
+    if [ "$blink" = 1 ]; then
+      [ -f "$parts/${policy}_blink.csv" ] || { echo "missing $parts/${policy}_blink.csv (run its job first)" >&2; exit 1; }
+      check_header "$parts/${policy}_blink.csv"
+    fi
+  done
   local first=1
   : > "$out"
   for policy in $policies; do
