@@ -110,6 +110,12 @@ fn orca_evaluation_writes_a_csv_row_with_every_metric() {
         rate(6) <= rate(5) && rate(5) <= rate(7),
         "SR inside its interval"
     );
+    // ORCA on these 20 episodes: CR 40 %, of which 25 points with a human behind the FoV.
+    assert!(
+        rate(21) > 0.0 && rate(21) <= rate(8),
+        "unseen collisions are a part of all collisions"
+    );
+    assert!(stdout(&out).contains("CR-u %"), "{}", stdout(&out));
     assert!(
         dir.path()
             .join("orca.configs/orca_standard_fov270.toml")
