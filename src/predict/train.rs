@@ -195,8 +195,10 @@ pub fn train(
     );
 
     let device = cpu_device().autodiff();
-    device.seed(t.seed);
-    let mut model: GstModel = config.predictor.gst.init(&device);
+    // Initial weights from the run's own generator: burn's process-wide one is shared with
+    // whatever else runs in the process (tests in parallel), so `device.seed` alone did not
+    // make them a function of `train.seed`.
+    let mut model: GstModel = crate::nn::seeded_init(config.predictor.gst.init(&device), t.seed);
     let clip = (t.grad_clip_norm > 0.0).then_some(
         burn::grad_clipping::GradientClippingConfig::Norm(t.grad_clip_norm),
     );

@@ -361,6 +361,20 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
         agent.set_state(&s.agent_state);
         truncate_log(&paths.progress, s.update)?;
         truncate_log(&paths.validation, s.update)?;
+        // A resume may change the run (a larger `--steps`, a new learning rate): config.toml
+        // then holds what this continuation runs, and the earlier one is kept beside it so
+        // the folder still tells how its first updates were trained.
+        if saved != *config {
+            let kept = dir.join(format!("config_until_update_{}.toml", s.update));
+            std::fs::copy(&paths.config, &kept).with_context(|| {
+                format!(
+                    "cannot keep {} as {}",
+                    paths.config.display(),
+                    kept.display()
+                )
+            })?;
+            crate::files::write_atomic(&paths.config, config.to_toml())?;
+        }
         s
     } else {
         crate::files::write_atomic(&paths.config, config.to_toml())?;
@@ -681,6 +695,29 @@ pub(crate) mod tests {
                 "{kind:?}: the logs differ beyond the speed column"
             );
         }
+    }
+
+    #[test]
+    fn resuming_with_more_steps_records_the_new_config_and_keeps_the_old_one() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut config = tiny_config(&dir.path().join("run"), PolicyKind::GstHhAttn);
+        train(&config, opts(false, None)).unwrap();
+        let run = dir.path().join("run");
+        let before = std::fs::read_to_string(run.join("config.toml")).unwrap();
+        // Same config: nothing is rewritten or kept.
+        train(&config, opts(true, None)).unwrap();
+        assert_eq!(
+            std::fs::read_to_string(run.join("config.toml")).unwrap(),
+            before
+        );
+        assert!(!run.join("config_until_update_4.toml").exists());
+        config.train.total_steps *= 2;
+        assert_eq!(train(&config, opts(true, None)).unwrap().updates, 8);
+        assert_eq!(Config::load(&run.join("config.toml")).unwrap(), config);
+        assert_eq!(
+            std::fs::read_to_string(run.join("config_until_update_4.toml")).unwrap(),
+            before
+        );
     }
 
     #[test]
