@@ -602,15 +602,19 @@ mod tests {
         );
     }
 
-    /// A world with one scripted human, goal changes and respawns off.
-    fn scripted(human: Human, robot_pos: Vec2, goal: Vec2) -> World {
-        let cfg = SimConfig {
-            human_count: 1,
+    /// `humans` humans that keep their goals and never respawn (scripted scenes).
+    fn frozen_crowd(humans: usize) -> SimConfig {
+        SimConfig {
+            human_count: humans,
             goal_change_interval_s: 0.0,
             respawn_at_goal: false,
             ..SimConfig::default()
-        };
-        let mut w = world(cfg, 3);
+        }
+    }
+
+    /// A world with one scripted human, goal changes and respawns off.
+    fn scripted(human: Human, robot_pos: Vec2, goal: Vec2) -> World {
+        let mut w = world(frozen_crowd(1), 3);
         w.robot.position = robot_pos;
         w.robot.goal = goal;
         w.humans[0] = human;
@@ -649,13 +653,7 @@ mod tests {
 
     #[test]
     fn a_collision_names_the_human_touched_first() {
-        let cfg = SimConfig {
-            human_count: 2,
-            goal_change_interval_s: 0.0,
-            respawn_at_goal: false,
-            ..SimConfig::default()
-        };
-        let mut w = world(cfg, 3);
+        let mut w = world(frozen_crowd(2), 3);
         w.robot.position = Vec2::ZERO;
         w.robot.goal = Vec2::new(-5.0, 5.0);
         w.robot.v_max = 8.0;
