@@ -79,10 +79,11 @@ job_commands() {
   done
 }
 
-# Every part must carry the same CSV header (parts written by an older bnbrl have fewer
-# columns; concatenating them would give a file no reader accepts).
-check_header() {
+# Every part must exist and carry the same CSV header (parts written by an older bnbrl have
+# fewer columns; concatenating them would give a file no reader accepts).
+check_part() {
   local part="$1" header
+  [ -f "$part" ] || { echo "missing $part (run its job first)" >&2; exit 1; }
   header="$(head -n 1 "$part")"
   if [ -z "${expected_header:-}" ]; then expected_header="$header"; return; fi
   if [ "$header" != "$expected_header" ]; then
@@ -96,21 +97,15 @@ merge() {
   expected_header=""
   for policy in $policies; do
     for fov in $fovs; do
-      local part="$parts/${policy}_fov${fov}.csv"
-      [ -f "$part" ] || { echo "missing $part (run its job first)" >&2; exit 1; }
-      check_header "$part"
+      check_part "$parts/${policy}_fov${fov}.csv"
     done
-    if [ "$blink" = 1 ]; then
-      [ -f "$parts/${policy}_blink.csv" ] || { echo "missing $parts/${policy}_blink.csv (run its job first)" >&2; exit 1; }
-      check_header "$parts/${policy}_blink.csv"
-    fi
+    if [ "$blink" = 1 ]; then check_part "$parts/${policy}_blink.csv"; fi
   done
   local first=1
   : > "$out"
   for policy in $policies; do
     for fov in $fovs; do
       local part="$parts/${policy}_fov${fov}.csv"
-      [ -f "$part" ] || { echo "missing $part (run its job first)" >&2; exit 1; }
       if [ $first = 1 ]; then cat "$part" >> "$out"; first=0; else tail -n +2 "$part" >> "$out"; fi
     done
   done
@@ -120,7 +115,6 @@ merge() {
     : > "$blink_out"
     for policy in $policies; do
       local part="$parts/${policy}_blink.csv"
-      [ -f "$part" ] || { echo "missing $part (run its job first)" >&2; exit 1; }
       # Keep the header and the blink row (the standard row is its Δ reference).
       if [ $first = 1 ]; then head -n 1 "$part" >> "$blink_out"; first=0; fi
       grep ',blink,' "$part" >> "$blink_out"

@@ -17,7 +17,8 @@ pub struct EpisodeRunner {
     intrusion: IntrusionTracker,
     path_length: f64,
     min_gap: f64,
-    /// On a collision: whether the human hit was undetected in the scan the robot acted on.
+    /// Set by the colliding step (the world names a human only on a collision, which ends the
+    /// episode): the human hit was undetected in the scan the robot acted on.
     collided_unseen: bool,
     recording: Option<Recording>,
 }
@@ -110,7 +111,7 @@ impl EpisodeRunner {
             intrusion_steps: self.intrusion.intrusion_steps,
             intrusion_min_dist_sum: self.intrusion.min_dist_sum,
             min_gap: self.min_gap,
-            collided_unseen: outcome == Outcome::Collision && self.collided_unseen,
+            collided_unseen: self.collided_unseen,
         }
     }
 
