@@ -1,4 +1,5 @@
-//! Batched predictor inference for RL: all 320 humans of 16 environments in one call.
+//! Batched predictor inference for RL: all 320 humans of 16 environments in one call, run
+//! whole or as two parts on parallel threads (`predictor.parallel_parts`).
 //!
 //! Run: `cargo bench --bench predictor`.
 
@@ -45,11 +46,17 @@ fn predictors(c: &mut Criterion) {
                 ..GstConfig::default()
             }
             .init(&device);
-            let mut gst = GstPredictor::from_model(model, device.clone());
-            c.bench_function(
-                &format!("gst/edge_heads_{edge_heads}/16_envs_320_humans_{label}"),
-                |b| b.iter(|| gst.predict(black_box(&obs), &mut out).unwrap()),
-            );
+            // One part (one thread) and the default two parts on rayon's pool.
+            for parts in [1, 2] {
+                let mut gst =
+                    GstPredictor::from_model(model.clone(), device.clone()).with_parts(parts);
+                c.bench_function(
+                    &format!(
+                        "gst/edge_heads_{edge_heads}/16_envs_320_humans_{label}/parts_{parts}"
+                    ),
+                    |b| b.iter(|| gst.predict(black_box(&obs), &mut out).unwrap()),
+                );
+            }
         }
     }
     let obs = batch(false);

@@ -48,6 +48,7 @@ fn rollout(c: &Config) -> Rollout {
         &mut keep,
         Some(&mut rng_from(1, 2)),
         c.train.gamma,
+        c.train.reward_scale,
         &mut ended,
         &mut acting,
     )

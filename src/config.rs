@@ -407,6 +407,14 @@ pub struct NetConfig {
     pub belief_gru_dim: Option<usize>,
     /// Initial log standard deviation of the Gaussian policy (SPEC: 0, i.e. σ = 1 m/s).
     pub log_std_init: f64,
+    /// Squash the Gaussian's mean radially into the disc of radius v_max:
+    /// μ = v_max · tanh(‖m‖ / v_max) · m / ‖m‖ for the actor's raw output m (**beyond the
+    /// SPEC**; false reproduces the reference, whose mean is unbounded). Why: the simulator
+    /// rescales any command longer than v_max, so once ‖μ‖ grows past v_max + a few σ the
+    /// exploration noise no longer changes the speed the robot drives at and PPO gets no
+    /// signal to slow down — the unsquashed models drove with ‖μ‖ ≥ 1 m/s in 87 % of their
+    /// test steps, mostly at 1.5–4 m/s.
+    pub squash_mean: bool,
 }
 
 impl Default for NetConfig {
@@ -423,6 +431,7 @@ impl Default for NetConfig {
             edge_dim: None,
             belief_gru_dim: None,
             log_std_init: 0.0,
+            squash_mean: false,
         }
     }
 }
@@ -567,6 +576,12 @@ pub struct TrainConfig {
     pub gae_lambda: f64,
     /// Normalise advantages over each rollout.
     pub normalize_advantages: bool,
+    /// Factor on every reward before PPO sees it (values, returns and the timeout bootstrap
+    /// are in scaled units; logged returns are not). **Beyond the SPEC** (1 reproduces the
+    /// reference): with rewards of ±10 the returns span ≈ ±25, so the value loss outweighs
+    /// the policy loss in the trunk the actor and critic share, and the value clip (±`clip`
+    /// per update) is tiny against them; a smaller scale rebalances both.
+    pub reward_scale: f64,
     /// Environment steps of the whole run (all environments together).
     #[serde(deserialize_with = "whole_number")]
     pub total_steps: usize,
@@ -635,6 +650,7 @@ impl Default for TrainConfig {
             gamma: 0.99,
             gae_lambda: 0.95,
             normalize_advantages: true,
+            reward_scale: 1.0,
             total_steps: 10_000_000,
             seed: 425,
             out_dir: PathBuf::from("runs/train"),
@@ -734,6 +750,11 @@ pub struct PredictorConfig {
     pub weights: PathBuf,
     /// Per-step standard deviation (m) the constant-velocity baseline reports, for its NLL.
     pub const_vel_sigma: f32,
+    /// GST inference splits each batch into this many parts of whole scenes, run on parallel
+    /// threads (**beyond the SPEC**; 1 runs it whole). Predictions differ from a whole-batch
+    /// run in the last float bits at most; a run is reproducible for a fixed value on any
+    /// machine.
+    pub parallel_parts: usize,
     pub gst: GstConfig,
     pub data: PredictorDataConfig,
     pub train: PredictorTrainConfig,
@@ -745,6 +766,7 @@ impl Default for PredictorConfig {
             kind: PredictorKind::Gst,
             weights: PathBuf::from("models/gst/model.bpk"),
             const_vel_sigma: 0.05,
+            parallel_parts: 2,
             gst: GstConfig::default(),
             data: PredictorDataConfig::default(),
             train: PredictorTrainConfig::default(),
@@ -1101,6 +1123,7 @@ impl Config {
         c.closed("policy.orca.memory_s", o.memory_s, 0.0, 1e3);
         c.count("eval.episodes", self.eval.episodes, 1, 10_000_000);
         let p = &self.predictor;
+        c.count("predictor.parallel_parts", p.parallel_parts, 1, 64);
         c.closed(
             "predictor.const_vel_sigma",
             f64::from(p.const_vel_sigma),
@@ -1231,6 +1254,7 @@ impl Config {
         c.closed("train.max_grad_norm", t.max_grad_norm, 0.0, 1e6);
         c.closed("train.gamma", t.gamma, 0.0, 1.0);
         c.closed("train.gae_lambda", t.gae_lambda, 0.0, 1.0);
+        c.open_closed("train.reward_scale", t.reward_scale, 0.0, 1e3);
         c.count("train.total_steps", t.total_steps, 1, usize::MAX);
         c.count("train.checkpoint_every", t.checkpoint_every, 1, usize::MAX);
         c.count("train.eval_episodes", t.eval_episodes, 1, 1_000_000);
@@ -1323,6 +1347,10 @@ mod tests {
         assert!(msg.contains("blink.blind_s"), "{msg}");
         let msg = parse_err("[sim]\nhuman_radius_min = 0.5\nhuman_radius_max = 0.4\n");
         assert!(msg.contains("sim.human_radius_max"), "{msg}");
+        let msg = parse_err("[predictor]\nparallel_parts = 0\n");
+        assert!(msg.contains("predictor.parallel_parts = 0"), "{msg}");
+        let msg = parse_err("[train]\nreward_scale = 0.0\n");
+        assert!(msg.contains("train.reward_scale = 0"), "{msg}");
     }
 
     #[test]

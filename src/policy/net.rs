@@ -310,6 +310,9 @@ pub struct ActorCritic {
     /// State-independent log standard deviation of each action component, init 0.
     pub log_std: Param<Tensor<1>>,
     state_dim: usize,
+    /// Radius (m/s) of the disc the action mean is squashed into; 0 leaves it unbounded
+    /// (`policy.net.squash_mean`).
+    mean_bound: f64,
 }
 
 impl ActorCritic {
@@ -404,7 +407,15 @@ impl ActorCritic {
             critic: Mlp::new(&[core_dim, hid, hid, 1], Activation::Tanh, false, device),
             log_std: Param::from_tensor(Tensor::zeros([ACTION_DIM], device) + log_std_init),
             state_dim,
+            mean_bound: 0.0,
         }
+    }
+
+    /// Squashes the action mean radially into the disc of radius `v_max` (m/s):
+    /// μ = v_max · tanh(‖m‖ / v_max) · m / ‖m‖ (see `policy.net.squash_mean`).
+    pub fn with_mean_bound(mut self, v_max: f64) -> Self {
+        self.mean_bound = v_max;
+        self
     }
 
     /// Width of one environment's recurrent state.
@@ -470,12 +481,25 @@ impl ActorCritic {
             _ => unreachable!("an actor-critic has one architecture"),
         };
         let rows = core.dims()[0];
+        let mut mean = self.actor.forward(core.clone());
+        if self.mean_bound > 0.0 {
+            mean = squash_radially(mean, self.mean_bound);
+        }
         SeqOutput {
-            mean: self.actor.forward(core.clone()),
+            mean,
             value: self.critic.forward(core).reshape([rows]),
             state,
         }
     }
+}
+
+/// Rows `m` of `[N, 2]` mapped to v · tanh(‖m‖ / v) · m / ‖m‖: inside the disc of radius
+/// `v`, direction kept, ≈ m where ‖m‖ ≪ v.
+pub fn squash_radially(m: Tensor<2>, v: f64) -> Tensor<2> {
+    // ‖m‖ with a floor so that a zero row stays finite (and zero).
+    let norm = (m.clone().powi_scalar(2).sum_dim(1) + 1e-12).sqrt();
+    let scale = (norm.clone() / v).tanh() * v / norm;
+    m * scale
 }
 
 /// Runs a GRU over T steps of inputs `[T·B, in]` from state `[B, d]` with per-step reset
@@ -668,6 +692,48 @@ mod tests {
             c.id_position[0] += 1.0;
             assert!(!close(&ra, &run(&model, &[c], &device)), "{kind:?}");
         }
+    }
+
+    #[test]
+    fn squashed_means_stay_inside_the_speed_disc_and_keep_their_direction() {
+        let device = Device::flex();
+        let m = tensor(vec![3.0, 4.0, 0.03, -0.04, 0.0, 0.0], [3, 2], &device);
+        let out = squash_radially(m, 1.0)
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        let t5 = 5.0f32.tanh();
+        assert!(close(&out[..2], &[0.6 * t5, 0.8 * t5]), "{out:?}");
+        // ‖m‖ = 0.05: tanh(0.05) / 0.05 = 0.99917.
+        assert!(
+            close(&out[2..4], &[0.03 * 0.99917, -0.04 * 0.99917]),
+            "{out:?}"
+        );
+        assert_eq!(&out[4..], &[0.0, 0.0]);
+        let big = tensor(vec![40.0, -30.0], [1, 2], &device);
+        let out = squash_radially(big, 2.0)
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        assert!((out[0].hypot(out[1]) - 2.0).abs() < 1e-5 && out[0] > 0.0 && out[1] < 0.0);
+    }
+
+    #[test]
+    fn a_mean_bound_squashes_the_network_means_and_leaves_values_alone() {
+        let device = Device::flex();
+        device.seed(9);
+        let w = NetConfig::default().widths();
+        let free = ActorCritic::new(PolicyKind::GstHhAttn, &w, 0.0, -5.0, 3, &device);
+        let bounded = free.clone().with_mean_bound(0.05);
+        let steps = [obs(2, 3, 0.5)];
+        let (a, b) = (run(&free, &steps, &device), run(&bounded, &steps, &device));
+        let expected = squash_radially(tensor(a[..4].to_vec(), [2, 2], &device), 0.05)
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        assert!(close(&b[..4], &expected), "{b:?} vs {expected:?}");
+        assert!(b[..4].chunks(2).all(|m| m[0].hypot(m[1]) < 0.05));
+        assert!(close(&a[4..], &b[4..]), "values changed");
     }
 
     #[test]

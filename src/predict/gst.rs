@@ -556,9 +556,23 @@ pub fn save_model(model: &GstModel, path: &Path) -> Result<()> {
 /// each call first compacts every scene to its humans seen at least once (typically well under
 /// half of them at FoV ≤ 270°), runs the network on that smaller batch, and scatters the
 /// results back.
+///
+/// A batch is split into `parts` runs of whole scenes, one per thread of rayon's global pool
+/// (`predictor.parallel_parts`): a training run is otherwise one thread of burn calls and
+/// leaves the second core idle. Scenes never see each other, so a part predicts its scenes
+/// as the whole batch would, up to float rounding where its compacted width differs; the
+/// split depends only on the number of scenes and parts, never on the machine.
 pub struct GstPredictor {
+    parts: Vec<Part>,
+}
+
+/// One part's model handle and buffers.
+struct Part {
     model: GstModel,
     device: Device,
+    /// Scenes `first..first + count` of the batch.
+    first: usize,
+    count: usize,
     compact: Observed,
     compact_out: Prediction,
     kept: Vec<Vec<usize>>,
@@ -568,46 +582,93 @@ impl GstPredictor {
     pub fn load(config: &PredictorConfig) -> Result<Self> {
         let device = cpu_device();
         let model = load_model(&config.gst, &config.weights, &device)?.valid();
-        Ok(GstPredictor::from_model(model, device))
+        Ok(GstPredictor::from_model(model, device).with_parts(config.parallel_parts))
     }
 
+    /// A predictor that runs every batch as one part (see [`GstPredictor::with_parts`]).
     pub fn from_model(model: GstModel, device: Device) -> Self {
         GstPredictor {
-            model: model.valid(),
+            parts: vec![Part::new(model.valid(), device)],
+        }
+    }
+
+    /// Splits every batch into up to `parts` (≥ 1) parts run in parallel.
+    pub fn with_parts(mut self, parts: usize) -> Self {
+        let first = &self.parts[0];
+        let (model, device) = (first.model.clone(), first.device.clone());
+        self.parts
+            .resize_with(parts.max(1), || Part::new(model.clone(), device.clone()));
+        self
+    }
+}
+
+impl Part {
+    fn new(model: GstModel, device: Device) -> Self {
+        Part {
+            model,
             device,
+            first: 0,
+            count: 0,
             compact: Observed::default(),
             compact_out: Prediction::default(),
             kept: Vec::new(),
         }
     }
 
-    /// Fills `self.compact` with the humans of each scene that are visible at some step.
+    /// Fills `self.compact` with the humans of this part's scenes that are visible at some
+    /// step.
     fn compact_scenes(&mut self, observed: &Observed) {
         let n = observed.humans;
-        self.kept.resize_with(observed.scenes, Vec::new);
-        for (s, kept) in self.kept.iter_mut().enumerate() {
+        self.kept.resize_with(self.count, Vec::new);
+        for (j, kept) in self.kept.iter_mut().enumerate() {
+            let s = self.first + j;
             kept.clear();
             kept.extend((0..n).filter(|h| (0..OBS_LEN).any(|t| observed.is_visible(s * n + h, t))));
         }
         let width = self.kept.iter().map(Vec::len).max().unwrap_or(0).max(1);
-        self.compact.scenes = observed.scenes;
+        self.compact.scenes = self.count;
         self.compact.humans = width;
         self.compact.positions.clear();
         self.compact
             .positions
-            .resize(observed.scenes * width * OBS_LEN * 2, 0.0);
+            .resize(self.count * width * OBS_LEN * 2, 0.0);
         self.compact.visible.clear();
         self.compact
             .visible
-            .resize(observed.scenes * width * OBS_LEN, false);
-        for (s, kept) in self.kept.iter().enumerate() {
-            for (j, &h) in kept.iter().enumerate() {
-                let (src, dst) = (s * n + h, s * width + j);
+            .resize(self.count * width * OBS_LEN, false);
+        for (j, kept) in self.kept.iter().enumerate() {
+            for (i, &h) in kept.iter().enumerate() {
+                let (src, dst) = ((self.first + j) * n + h, j * width + i);
                 let (p, v) = (OBS_LEN * 2, OBS_LEN);
                 self.compact.positions[dst * p..(dst + 1) * p]
                     .copy_from_slice(&observed.positions[src * p..(src + 1) * p]);
                 self.compact.visible[dst * v..(dst + 1) * v]
                     .copy_from_slice(&observed.visible[src * v..(src + 1) * v]);
+            }
+        }
+    }
+
+    /// Predicts this part's scenes into `self.compact_out`.
+    fn run(&mut self, observed: &Observed) -> Result<()> {
+        self.compact_scenes(observed);
+        let batch = GstBatch::from_observed(&self.compact, &self.device);
+        let output = self.model.forward(&batch, None);
+        output.write_prediction(&batch, &mut self.compact_out)
+    }
+
+    /// Scatters this part's predictions into the whole batch's `out`.
+    fn scatter(&self, humans: usize, out: &mut Prediction) {
+        let width = self.compact.humans;
+        for (j, kept) in self.kept.iter().enumerate() {
+            for (i, &h) in kept.iter().enumerate() {
+                let (src, dst) = (j * width + i, (self.first + j) * humans + h);
+                let c = &self.compact_out;
+                out.predicted[dst] = c.predicted[src];
+                let (m, k) = (HORIZON * 2, HORIZON);
+                out.means[dst * m..(dst + 1) * m].copy_from_slice(&c.means[src * m..(src + 1) * m]);
+                out.sigmas[dst * m..(dst + 1) * m]
+                    .copy_from_slice(&c.sigmas[src * m..(src + 1) * m]);
+                out.rhos[dst * k..(dst + 1) * k].copy_from_slice(&c.rhos[src * k..(src + 1) * k]);
             }
         }
     }
@@ -619,23 +680,30 @@ impl Predictor for GstPredictor {
     }
 
     fn predict(&mut self, observed: &Observed, out: &mut Prediction) -> Result<()> {
-        self.compact_scenes(observed);
-        let batch = GstBatch::from_observed(&self.compact, &self.device);
-        let output = self.model.forward(&batch, None);
-        output.write_prediction(&batch, &mut self.compact_out)?;
+        use rayon::prelude::*;
+        let scenes = observed.scenes;
+        let used = self.parts.len().min(scenes).max(1);
+        for (i, part) in self.parts.iter_mut().enumerate() {
+            // Even shares of whole scenes; parts beyond `used` get none.
+            part.first = (i * scenes / used).min(scenes);
+            part.count = if i < used {
+                (i + 1) * scenes / used - part.first
+            } else {
+                0
+            };
+        }
+        let parts = &mut self.parts[..used];
+        if used == 1 {
+            parts[0].run(observed)?;
+        } else {
+            parts
+                .par_iter_mut()
+                .map(|p| p.run(observed))
+                .collect::<Result<Vec<()>>>()?;
+        }
         out.resize(observed.agents());
-        let (n, width) = (observed.humans, self.compact.humans);
-        for (s, kept) in self.kept.iter().enumerate() {
-            for (j, &h) in kept.iter().enumerate() {
-                let (src, dst) = (s * width + j, s * n + h);
-                let c = &self.compact_out;
-                out.predicted[dst] = c.predicted[src];
-                let (m, k) = (HORIZON * 2, HORIZON);
-                out.means[dst * m..(dst + 1) * m].copy_from_slice(&c.means[src * m..(src + 1) * m]);
-                out.sigmas[dst * m..(dst + 1) * m]
-                    .copy_from_slice(&c.sigmas[src * m..(src + 1) * m]);
-                out.rhos[dst * k..(dst + 1) * k].copy_from_slice(&c.rhos[src * k..(src + 1) * k]);
-            }
+        for part in parts.iter() {
+            part.scatter(observed.humans, out);
         }
         Ok(())
     }
@@ -709,6 +777,57 @@ mod tests {
             c.positions[0] += 0.5;
             let c = predict(&m, &device, &c);
             assert_ne!(a.mean(1, 0), c.mean(1, 0));
+        }
+    }
+
+    #[test]
+    fn a_batch_split_into_parts_predicts_what_the_whole_batch_does() {
+        let (m, device) = model(0, 4);
+        // Five scenes of four slots: scene s hides human s % 4 and shifts everyone by s m, so
+        // the scenes' compacted widths and predictions differ.
+        let (scenes, humans) = (5, 4);
+        let mut obs = Observed::new(scenes, humans);
+        for s in 0..scenes {
+            for a in 0..humans {
+                let agent = s * humans + a;
+                for t in 0..OBS_LEN {
+                    let i = (agent * OBS_LEN + t) * 2;
+                    obs.positions[i] = s as f32 + a as f32 + 0.2 * t as f32;
+                    obs.positions[i + 1] = 0.4 * a as f32 - 0.1 * (t * s) as f32;
+                    obs.visible[agent * OBS_LEN + t] = a != s % 4 && !(a == 3 && t == 0);
+                }
+            }
+        }
+        let whole = predict(&m, &device, &obs);
+        assert_eq!(whole.predicted.iter().filter(|&&p| p).count(), 15);
+        for parts in [2, 3, 8] {
+            let mut p = GstPredictor::from_model(m.clone(), device.clone()).with_parts(parts);
+            let mut out = Prediction::default();
+            p.predict(&obs, &mut out).unwrap();
+            assert_eq!(out.predicted, whole.predicted, "{parts} parts");
+            for (field, (a, b)) in [
+                ("means", (&out.means, &whole.means)),
+                ("sigmas", (&out.sigmas, &whole.sigmas)),
+            ] {
+                assert!(
+                    a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-4),
+                    "{parts} parts: {field} differ"
+                );
+            }
+            // A second call with fewer scenes than parts reuses the buffers correctly.
+            let mut one = Observed::new(1, humans);
+            one.positions
+                .copy_from_slice(&obs.positions[..humans * OBS_LEN * 2]);
+            one.visible
+                .copy_from_slice(&obs.visible[..humans * OBS_LEN]);
+            p.predict(&one, &mut out).unwrap();
+            assert_eq!(out.predicted, whole.predicted[..humans].to_vec());
+            assert!(
+                out.means
+                    .iter()
+                    .zip(&whole.means)
+                    .all(|(x, y)| (x - y).abs() < 1e-4)
+            );
         }
     }
 

@@ -61,6 +61,7 @@ impl Rollout {
     /// `keep[e]` is false where env e's next observation starts an episode; finished episodes
     /// are appended to `ended`, and the time spent in the network is added to `acting_s`.
     /// Timeouts are not terminal states: their last reward gets γ·V(last observation).
+    /// Rewards are stored times `reward_scale` (the values are in those units too).
     #[allow(clippy::too_many_arguments)]
     pub fn collect(
         &mut self,
@@ -70,6 +71,7 @@ impl Rollout {
         keep: &mut [bool],
         mut noise: Option<&mut ChaCha8Rng>,
         gamma: f64,
+        reward_scale: f64,
         ended: &mut Vec<EpisodeEnd>,
         acting_s: &mut f64,
     ) -> anyhow::Result<()> {
@@ -85,6 +87,11 @@ impl Rollout {
             agent.act(&envs.obs, keep, noise.as_deref_mut(), &mut decision);
             *acting_s += acting.elapsed().as_secs_f64();
             envs.step(&decision.actions, &mut step)?;
+            if reward_scale != 1.0 {
+                for r in &mut step.rewards {
+                    *r = (f64::from(*r) * reward_scale) as f32;
+                }
+            }
             if step.timeouts.iter().any(|&x| x) {
                 let acting = Instant::now();
                 let v = agent.values(&envs.final_obs, &vec![true; n]);
@@ -453,6 +460,42 @@ mod tests {
     }
 
     #[test]
+    fn reward_scale_multiplies_every_stored_reward_and_nothing_else() {
+        let dir = tempfile::tempdir().unwrap();
+        let c = crate::rl::train::tests::tiny_config(dir.path(), crate::config::PolicyKind::Dsrnn);
+        let device = Device::flex();
+        let run = |scale: f64| {
+            let mut envs = crate::rl::envs::TrainEnvs::new(&c).unwrap();
+            envs.reset_all().unwrap();
+            let n = envs.len();
+            let model = crate::rl::train::new_model(&c, &device);
+            let mut agent = Agent::new(model, device.clone(), n);
+            let mut r = Rollout::new(n);
+            let (mut keep, mut ended, mut acting) = (vec![false; n], Vec::new(), 0.0);
+            r.collect(
+                4,
+                &mut envs,
+                &mut agent,
+                &mut keep,
+                None,
+                0.99,
+                scale,
+                &mut ended,
+                &mut acting,
+            )
+            .unwrap();
+            r
+        };
+        let (plain, scaled) = (run(1.0), run(0.25));
+        assert!(plain.rewards.iter().any(|&x| x != 0.0));
+        for (p, s) in plain.rewards.iter().zip(&scaled.rewards) {
+            assert!((p * 0.25 - s).abs() < 1e-6, "{p} vs {s}");
+        }
+        assert_eq!(plain.actions, scaled.actions);
+        assert_eq!(plain.values, scaled.values);
+    }
+
+    #[test]
     fn a_non_finite_loss_is_an_error_not_a_step() {
         let dir = tempfile::tempdir().unwrap();
         let mut c =
@@ -473,6 +516,7 @@ mod tests {
             &mut keep,
             None,
             0.99,
+            1.0,
             &mut ended,
             &mut acting,
         )
@@ -530,6 +574,7 @@ mod tests {
                 &mut keep,
                 Some(&mut action_rng),
                 0.99,
+                1.0,
                 &mut ended,
                 &mut acting,
             )

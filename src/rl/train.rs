@@ -207,7 +207,12 @@ pub fn new_model(config: &Config, device: &Device) -> ActorCritic {
             config.policy.bayes.rho_init,
             config.sim.human_count,
             device,
-        ),
+        )
+        .with_mean_bound(if config.policy.net.squash_mean {
+            config.sim.robot_v_max
+        } else {
+            0.0
+        }),
         config.train.seed,
     )
 }
@@ -468,6 +473,7 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
             &mut state.keep,
             Some(&mut noise),
             t.gamma,
+            t.reward_scale,
             &mut ended,
             &mut profile.acting_s,
         )?;
