@@ -459,34 +459,39 @@ mod tests {
         assert_eq!(g, vec![0.0, -1.0, 0.0, 1.0]);
     }
 
+    /// `steps` steps of a fresh network's mean actions in `c`'s environments.
+    fn mean_action_rollout(c: &crate::config::Config, steps: usize, reward_scale: f64) -> Rollout {
+        let device = Device::flex();
+        let mut envs = crate::rl::envs::TrainEnvs::new(c).unwrap();
+        envs.reset_all().unwrap();
+        let n = envs.len();
+        let model = crate::rl::train::new_model(c, &device);
+        let mut agent = Agent::new(model, device, n);
+        let mut r = Rollout::new(n);
+        let (mut keep, mut ended, mut acting) = (vec![false; n], Vec::new(), 0.0);
+        r.collect(
+            steps,
+            &mut envs,
+            &mut agent,
+            &mut keep,
+            None,
+            0.99,
+            reward_scale,
+            &mut ended,
+            &mut acting,
+        )
+        .unwrap();
+        r
+    }
+
     #[test]
     fn reward_scale_multiplies_every_stored_reward_and_nothing_else() {
         let dir = tempfile::tempdir().unwrap();
         let c = crate::rl::train::tests::tiny_config(dir.path(), crate::config::PolicyKind::Dsrnn);
-        let device = Device::flex();
-        let run = |scale: f64| {
-            let mut envs = crate::rl::envs::TrainEnvs::new(&c).unwrap();
-            envs.reset_all().unwrap();
-            let n = envs.len();
-            let model = crate::rl::train::new_model(&c, &device);
-            let mut agent = Agent::new(model, device.clone(), n);
-            let mut r = Rollout::new(n);
-            let (mut keep, mut ended, mut acting) = (vec![false; n], Vec::new(), 0.0);
-            r.collect(
-                4,
-                &mut envs,
-                &mut agent,
-                &mut keep,
-                None,
-                0.99,
-                scale,
-                &mut ended,
-                &mut acting,
-            )
-            .unwrap();
-            r
-        };
-        let (plain, scaled) = (run(1.0), run(0.25));
+        let (plain, scaled) = (
+            mean_action_rollout(&c, 4, 1.0),
+            mean_action_rollout(&c, 4, 0.25),
+        );
         assert!(plain.rewards.iter().any(|&x| x != 0.0));
         for (p, s) in plain.rewards.iter().zip(&scaled.rewards) {
             assert!((p * 0.25 - s).abs() < 1e-6, "{p} vs {s}");
@@ -501,26 +506,8 @@ mod tests {
         let mut c =
             crate::rl::train::tests::tiny_config(dir.path(), crate::config::PolicyKind::Dsrnn);
         c.train.rollout = 3;
-        let device = Device::flex();
-        let mut envs = crate::rl::envs::TrainEnvs::new(&c).unwrap();
-        envs.reset_all().unwrap();
-        let n = envs.len();
-        let model = crate::rl::train::new_model(&c, &device);
-        let mut agent = Agent::new(model, device, n);
-        let mut r = Rollout::new(n);
-        let (mut keep, mut ended, mut acting) = (vec![false; n], Vec::new(), 0.0);
-        r.collect(
-            3,
-            &mut envs,
-            &mut agent,
-            &mut keep,
-            None,
-            0.99,
-            1.0,
-            &mut ended,
-            &mut acting,
-        )
-        .unwrap();
+        let mut r = mean_action_rollout(&c, 3, 1.0);
+        let n = r.envs;
         assert_eq!(
             (r.steps, r.rewards.len(), r.last_values.len()),
             (3, 3 * n, n)
