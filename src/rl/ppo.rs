@@ -87,10 +87,9 @@ impl Rollout {
             agent.act(&envs.obs, keep, noise.as_deref_mut(), &mut decision);
             *acting_s += acting.elapsed().as_secs_f64();
             envs.step(&decision.actions, &mut step)?;
-            if reward_scale != 1.0 {
-                for r in &mut step.rewards {
-                    *r = (f64::from(*r) * reward_scale) as f32;
-                }
+            // × 1.0 through f64 is exact, so the SPEC's scale leaves every reward unchanged.
+            for r in &mut step.rewards {
+                *r = (f64::from(*r) * reward_scale) as f32;
             }
             if step.timeouts.iter().any(|&x| x) {
                 let acting = Instant::now();
