@@ -71,6 +71,23 @@ impl Mlp {
     }
 }
 
+/// `layer` applied to the last dimension of `x`, with every leading dimension flattened into
+/// the rows of one 2-D matmul. Why: burn keeps a 3-D input `[B, N, in]` as B small batched
+/// matmuls against the broadcast weight when N does not fill its row tiles, and the weight's
+/// gradient is then B products `[in, N] × [N, out]` summed afterwards; one `[B·N, in]` matmul
+/// measured ≈ 2× faster for the PPO update of the compact networks.
+pub fn linear_rows<const D: usize>(layer: &Linear, x: Tensor<D>) -> Tensor<D> {
+    if D == 2 {
+        return layer.forward(x);
+    }
+    let dims = x.dims();
+    let rows: usize = dims[..D - 1].iter().product();
+    let y: Tensor<2> = layer.forward(x.reshape([rows, dims[D - 1]]));
+    let mut shape = dims;
+    shape[D - 1] = y.dims()[1];
+    y.reshape(shape)
+}
+
 /// Multi-head attention of queries `[B, Q, Dq]` over keys/values `[B, N, Dk]`, with a key mask
 /// `[B, N]`. Self-attention passes the same tensor twice.
 #[derive(Module, Debug)]
@@ -111,16 +128,16 @@ impl MultiHeadAttention {
         let [b, q, _] = queries.dims();
         let [_, n, _] = keys.dims();
         let h = self.heads;
-        let q_proj = self.query.forward(queries);
+        let q_proj = linear_rows(&self.query, queries);
         let d = q_proj.dims()[2];
         let dh = d / h;
         let split = |t: Tensor<3>, len: usize| t.reshape([b, len, h, dh]).swap_dims(1, 2);
         let qh = split(q_proj, q);
-        let kh = split(self.key.forward(keys.clone()), n);
-        let vh = split(self.value.forward(keys), n);
+        let kh = split(linear_rows(&self.key, keys.clone()), n);
+        let vh = split(linear_rows(&self.value, keys), n);
         let weights = masked_softmax(qh.matmul(kh.swap_dims(2, 3)) / (dh as f64).sqrt(), key_mask);
         let mixed = weights.matmul(vh).swap_dims(1, 2).reshape([b, q, d]);
-        self.out.forward(mixed)
+        linear_rows(&self.out, mixed)
     }
 }
 
@@ -162,7 +179,7 @@ impl AttentionPool {
     ) -> (Tensor<2>, Tensor<2>) {
         let [b, n, _] = keys.dims();
         let q = self.query.forward(query).unsqueeze_dim::<3>(1); // [B, 1, A]
-        let k = self.key.forward(keys); // [B, N, A]
+        let k = linear_rows(&self.key, keys); // [B, N, A]
         let scores = q.matmul(k.swap_dims(1, 2)) / (self.attn_dim as f64).sqrt(); // [B, 1, N]
         let w = masked_softmax(scores.unsqueeze_dim::<4>(1), mask).reshape([b, 1, n]);
         let dv = values.dims()[2];
