@@ -25,7 +25,7 @@ use crate::sensor::{Lidar, Scan};
 use crate::sim::{Robot, Vec2};
 
 /// One believed human.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Belief {
     pub id: usize,
     pub generation: u32,
@@ -71,7 +71,7 @@ impl Belief {
 }
 
 /// Beliefs of one environment, one slot per human id.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct BeliefTracker {
     beliefs: Vec<Option<Belief>>,
     /// Latest trajectory predicted for each detected human, with its generation.

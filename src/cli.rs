@@ -421,14 +421,25 @@ fn run_train(args: &TrainArgs) -> Result<()> {
     );
     let p = &outcome.profile;
     let pct = |x: f64| 100.0 * x / p.total_s.max(1e-9);
-    say!(
-        "time: simulator {:.1} %, predictor {:.1} %, acting {:.1} %, PPO updates {:.1} %, other {:.1} %",
-        pct(p.simulator_s),
-        pct(p.predictor_s),
-        pct(p.acting_s),
-        pct(p.update_s),
-        pct(p.total_s - p.simulator_s - p.predictor_s - p.acting_s - p.update_s)
-    );
+    if config.train.overlap_rollout {
+        // Rollouts ran on a second thread during the updates: the shares overlap.
+        say!(
+            "time (rollouts collected during the updates, so the shares overlap): simulator {:.1} %, predictor {:.1} %, acting {:.1} %, PPO updates with the rollout beside them {:.1} %",
+            pct(p.simulator_s),
+            pct(p.predictor_s),
+            pct(p.acting_s),
+            pct(p.update_s),
+        );
+    } else {
+        say!(
+            "time: simulator {:.1} %, predictor {:.1} %, acting {:.1} %, PPO updates {:.1} %, other {:.1} %",
+            pct(p.simulator_s),
+            pct(p.predictor_s),
+            pct(p.acting_s),
+            pct(p.update_s),
+            pct(p.total_s - p.simulator_s - p.predictor_s - p.acting_s - p.update_s)
+        );
+    }
     say!(
         "wrote {} (evaluate with `bnbrl eval --checkpoint {}`)",
         outcome.out_dir.join("model.bpk").display(),

@@ -582,6 +582,14 @@ pub struct TrainConfig {
     /// the policy loss in the trunk the actor and critic share, and the value clip (±`clip`
     /// per update) is tiny against them; a smaller scale rebalances both.
     pub reward_scale: f64,
+    /// Collect the next rollout on a second thread while the PPO update trains on this one,
+    /// with the weights from before that update. **Beyond the SPEC** (false reproduces its
+    /// synchronous PPO): every rollout after the first is one update old when it is trained
+    /// on (the PPO ratio and clip are taken against the weights that acted, as stored), in
+    /// exchange for keeping both cores busy: one training run is otherwise one thread of
+    /// burn calls for most of each update. Runs stay deterministic and resume exactly (the
+    /// rollout collected ahead is saved with each checkpoint).
+    pub overlap_rollout: bool,
     /// Environment steps of the whole run (all environments together).
     #[serde(deserialize_with = "whole_number")]
     pub total_steps: usize,
@@ -651,6 +659,7 @@ impl Default for TrainConfig {
             gae_lambda: 0.95,
             normalize_advantages: true,
             reward_scale: 1.0,
+            overlap_rollout: false,
             total_steps: 10_000_000,
             seed: 425,
             out_dir: PathBuf::from("runs/train"),

@@ -38,8 +38,9 @@ pub const ROBOT_FEATURES: usize = 10;
 pub const HUMAN_FEATURES: usize = 2 * (HORIZON + 1);
 pub const BELIEF_FEATURES: usize = HUMAN_FEATURES + 1;
 
-/// Observations of a batch of environments, row-major per environment.
-#[derive(Debug, Clone, Default, PartialEq)]
+/// Observations of a batch of environments, row-major per environment (serialisable: a
+/// rollout collected ahead is saved with the training checkpoint).
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Observations {
     pub envs: usize,
     pub humans: usize,
@@ -138,6 +139,18 @@ struct Beliefs {
     snapshot: Vec<Belief>,
 }
 
+/// What an [`ObservationBuilder`] carries from one step to the next, for training
+/// checkpoints: the observation histories, the last predictions and the belief trackers.
+/// Replaying an episode's actions rebuilds the world exactly but not these (beliefs are made
+/// from the prediction of every step, and the predictor's batches differ in a replay).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct BuilderState {
+    histories: Vec<History>,
+    prediction: Prediction,
+    prediction_fresh: Vec<bool>,
+    trackers: Option<Vec<BeliefTracker>>,
+}
+
 /// Turns scans into [`Observations`]: a rolling history per environment and one batched
 /// predictor call. Allocates nothing per step after construction.
 pub struct ObservationBuilder {
@@ -221,6 +234,43 @@ impl ObservationBuilder {
 
     pub fn envs(&self) -> usize {
         self.histories.len()
+    }
+
+    /// The state carried between steps (see [`BuilderState`]).
+    pub fn state(&self) -> BuilderState {
+        BuilderState {
+            histories: self.histories.clone(),
+            prediction: self.prediction.clone(),
+            prediction_fresh: self.prediction_fresh.clone(),
+            trackers: self.beliefs.as_ref().map(|b| b.trackers.clone()),
+        }
+    }
+
+    /// Continues from `state`, saved by a builder of the same shape.
+    pub fn set_state(&mut self, state: BuilderState) -> Result<()> {
+        anyhow::ensure!(
+            state.histories.len() == self.histories.len()
+                && state.prediction_fresh.len() == self.prediction_fresh.len()
+                && state.trackers.as_ref().map(Vec::len)
+                    == self.beliefs.as_ref().map(|b| b.trackers.len())
+                && state.histories.first().map(History::humans)
+                    == self.histories.first().map(History::humans),
+            "the saved observation state does not fit {} environments with {} human slots{}",
+            self.histories.len(),
+            self.humans,
+            if self.beliefs.is_some() {
+                " and beliefs"
+            } else {
+                ""
+            }
+        );
+        self.histories = state.histories;
+        self.prediction = state.prediction;
+        self.prediction_fresh = state.prediction_fresh;
+        if let (Some(b), Some(t)) = (self.beliefs.as_mut(), state.trackers) {
+            b.trackers = t;
+        }
+        Ok(())
     }
 
     pub fn has_predictor(&self) -> bool {
@@ -513,7 +563,7 @@ mod tests {
     /// was asked to predict.
     struct Spy {
         inner: ConstantVelocity,
-        calls: std::rc::Rc<std::cell::RefCell<Vec<(usize, usize)>>>,
+        calls: std::sync::Arc<std::sync::Mutex<Vec<(usize, usize)>>>,
     }
 
     impl Predictor for Spy {
@@ -524,7 +574,10 @@ mod tests {
             let predictable = (0..observed.agents())
                 .filter(|&a| observed.is_predictable(a))
                 .count();
-            self.calls.borrow_mut().push((observed.scenes, predictable));
+            self.calls
+                .lock()
+                .unwrap()
+                .push((observed.scenes, predictable));
             self.inner.predict(observed, out)
         }
     }
@@ -532,7 +585,7 @@ mod tests {
     #[test]
     fn beliefs_are_re_predicted_in_one_batch_stay_in_their_environment_and_clear_on_reset() {
         use crate::config::{BlinkConfig, Scenario, SensorConfig};
-        let calls = std::rc::Rc::new(std::cell::RefCell::new(Vec::new()));
+        let calls = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
         let spy = Spy {
             inner: ConstantVelocity::new(0.05),
             calls: calls.clone(),
@@ -563,7 +616,7 @@ mod tests {
         for step in 0..3 {
             b.push(0, &scan(&[]), &away);
             b.push(1, &scan(&[]), &away);
-            calls.borrow_mut().clear();
+            calls.lock().unwrap().clear();
             b.predict_all().unwrap();
             let obs = Observation {
                 time_s: 0.0,
@@ -590,7 +643,7 @@ mod tests {
             } else {
                 vec![(2, 0)]
             };
-            assert_eq!(*calls.borrow(), expected, "step {step}");
+            assert_eq!(*calls.lock().unwrap(), expected, "step {step}");
         }
         assert_eq!(b.beliefs(0).count(), 1);
         assert_eq!(b.beliefs(1).count(), 0);

@@ -164,7 +164,7 @@ impl SeqInput {
 
 /// One weight sample ε ~ N(0, 1) for every Bayes-by-Backprop layer of a network, on the host
 /// (so a rollout can keep it and the update can upload it to its own device).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct WeightNoise {
     /// Per Bayesian layer: weight noise `[in·out]`, bias noise `[out]`.
     layers: Vec<(Vec<f32>, Vec<f32>)>,

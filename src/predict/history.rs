@@ -4,7 +4,7 @@
 use super::{OBS_LEN, Observed};
 use crate::sensor::Scan;
 
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct History {
     humans: usize,
     /// `[human][t]` with t = OBS_LEN − 1 the newest.
@@ -21,6 +21,11 @@ impl History {
             visible: vec![false; humans * OBS_LEN],
             generation: vec![None; humans],
         }
+    }
+
+    /// Human slots.
+    pub fn humans(&self) -> usize {
+        self.humans
     }
 
     pub fn clear(&mut self) {

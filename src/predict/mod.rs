@@ -74,7 +74,7 @@ impl Observed {
 /// Predictions for a batch. `means[(agent * HORIZON + k) * 2 + xy]` is the world-frame
 /// position at t + k + 1; `sigmas` the accumulated standard deviation per axis (m); `rhos` the
 /// per-step correlation; entries of agents that are not `predicted` are zero.
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Prediction {
     pub means: Vec<f32>,
     pub sigmas: Vec<f32>,
@@ -107,7 +107,10 @@ impl Prediction {
 }
 
 /// Something that predicts trajectories for a whole batch in one call.
-pub trait Predictor {
+///
+/// `Send`: with `train.overlap_rollout` the environments (and their predictor) collect a
+/// rollout on a second thread.
+pub trait Predictor: Send {
     fn name(&self) -> &'static str;
     fn predict(&mut self, observed: &Observed, out: &mut Prediction) -> Result<()>;
 }

@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::{Config, RewardConfig, Scenario};
 use crate::policy::Observation;
-use crate::policy::features::{ObservationBuilder, Observations, builder_for};
+use crate::policy::features::{BuilderState, ObservationBuilder, Observations, builder_for};
 use crate::rl::reward::{self, StepFacts};
 use crate::sensor::{Lidar, Scan};
 use crate::sim::seeds::{SeedPurpose, episode_seed};
@@ -142,16 +142,29 @@ impl TrainEnvs {
         self.envs.iter().map(|e| e.snapshot.clone()).collect()
     }
 
+    /// What the observation builder carries between steps, to save with the snapshots.
+    pub fn observer_state(&self) -> BuilderState {
+        self.builder.state()
+    }
+
     /// Starts every environment at its first episode.
     pub fn reset_all(&mut self) -> Result<()> {
         let snapshots = vec![EnvSnapshot::default(); self.envs.len()];
         let crowds = vec![self.crowd_size; self.envs.len()];
-        self.restore(&snapshots, &crowds)
+        self.restore(&snapshots, &crowds, None)
     }
 
     /// Rebuilds every environment from its snapshot by replaying its episode's actions in a
-    /// crowd of `crowds[e]` humans.
-    pub fn restore(&mut self, snapshots: &[EnvSnapshot], crowds: &[usize]) -> Result<()> {
+    /// crowd of `crowds[e]` humans. With `observer` (saved with the snapshots) the histories,
+    /// predictions and beliefs continue exactly; without (checkpoints from before it was
+    /// saved) they are rebuilt from the replay, with one prediction at its end, so beliefs
+    /// formed during the replayed part of an episode are missing.
+    pub fn restore(
+        &mut self,
+        snapshots: &[EnvSnapshot],
+        crowds: &[usize],
+        observer: Option<BuilderState>,
+    ) -> Result<()> {
         anyhow::ensure!(
             snapshots.len() == self.envs.len() && crowds.len() == self.envs.len(),
             "the checkpoint holds {} environments but train.envs = {}",
@@ -172,7 +185,10 @@ impl TrainEnvs {
                 self.builder.push(e, &env.scan, &env.world.robot);
             }
         }
-        self.builder.predict_all()?;
+        match observer {
+            Some(state) => self.builder.set_state(state)?,
+            None => self.builder.predict_all()?,
+        }
         for e in 0..self.envs.len() {
             let env = &self.envs[e];
             self.builder
@@ -308,7 +324,7 @@ mod tests {
             a.step(&actions, &mut out).unwrap();
         }
         let mut b = envs(&c);
-        b.restore(&a.snapshots(), &a.crowd_sizes()).unwrap();
+        b.restore(&a.snapshots(), &a.crowd_sizes(), None).unwrap();
         assert_eq!(a.obs, b.obs);
         let actions = vec![0.5f32; 6];
         let mut out_b = StepResult::default();
@@ -316,6 +332,48 @@ mod tests {
         b.step(&actions, &mut out_b).unwrap();
         assert_eq!(out.rewards, out_b.rewards);
         assert_eq!(a.obs, b.obs);
+    }
+
+    #[test]
+    fn restoring_with_the_observer_state_continues_beliefs_exactly() {
+        let mut c = config();
+        c.policy.kind = crate::config::PolicyKind::BnbrlPlus;
+        c.sim.human_count = 8;
+        c.sensor.fov_deg = 90.0;
+        let mut a = envs(&c);
+        let mut out = StepResult::default();
+        let mut believed_at_some_step = false;
+        for t in 0..37 {
+            // Turning on the spot sweeps the narrow field of view past the humans.
+            let angle = t as f32 * 0.8;
+            let actions: Vec<f32> = (0..3).flat_map(|_| [angle.cos(), angle.sin()]).collect();
+            a.step(&actions, &mut out).unwrap();
+            believed_at_some_step |= a.obs.belief_mask.iter().any(|&m| m > 0.0);
+        }
+        assert!(believed_at_some_step, "the scene must make beliefs");
+        let mut exact = envs(&c);
+        exact
+            .restore(&a.snapshots(), &a.crowd_sizes(), Some(a.observer_state()))
+            .unwrap();
+        assert_eq!(a.obs, exact.obs);
+        assert_eq!(a.observer_state(), exact.observer_state());
+        let actions = vec![0.3f32; 6];
+        let mut out_b = StepResult::default();
+        let mut replayed = envs(&c);
+        replayed
+            .restore(&a.snapshots(), &a.crowd_sizes(), None)
+            .unwrap();
+        assert_ne!(
+            a.observer_state(),
+            replayed.observer_state(),
+            "a replay alone loses the beliefs formed during the episode"
+        );
+        for _ in 0..5 {
+            a.step(&actions, &mut out).unwrap();
+            exact.step(&actions, &mut out_b).unwrap();
+            assert_eq!(out.rewards, out_b.rewards);
+            assert_eq!(a.obs, exact.obs);
+        }
     }
 
     #[test]
@@ -338,7 +396,7 @@ mod tests {
         let visible = |e: &TrainEnvs| e.obs.mask.iter().filter(|&&m| m > 0.0).count();
         assert!(visible(&a) <= 3, "at most one human per env is observed");
         let mut b = envs(&c);
-        b.restore(&a.snapshots(), &a.crowd_sizes()).unwrap();
+        b.restore(&a.snapshots(), &a.crowd_sizes(), None).unwrap();
         assert_eq!(a.obs, b.obs);
         assert_eq!(b.crowd_sizes(), vec![1, 1, 1]);
     }

@@ -17,6 +17,7 @@ use crate::policy::net::{ACTION_DIM, ActorCritic, SeqInput, WeightNoise};
 use crate::rl::envs::{EpisodeEnd, StepResult, TrainEnvs};
 
 /// One rollout of T steps of E environments; arrays are `[T·E]`, t-major.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Rollout {
     pub steps: usize,
     pub envs: usize,

@@ -148,6 +148,10 @@ pub struct RunPaths {
     pub checkpoint_model: PathBuf,
     pub checkpoint_optim: PathBuf,
     pub checkpoint_state: PathBuf,
+    /// The rollout collected ahead of the next update (`train.overlap_rollout` only).
+    pub checkpoint_rollout: PathBuf,
+    /// Observation histories, predictions and belief trackers of the environments.
+    pub checkpoint_observer: PathBuf,
 }
 
 impl RunPaths {
@@ -162,6 +166,8 @@ impl RunPaths {
             checkpoint_model: ck.join("model.bpk"),
             checkpoint_optim: ck.join("optimizer.bpk"),
             checkpoint_state: ck.join("state.bin"),
+            checkpoint_rollout: ck.join("rollout_ahead.bin"),
+            checkpoint_observer: ck.join("observer.bin"),
         }
     }
 }
@@ -270,6 +276,33 @@ fn truncate_log(path: &Path, update: usize) -> Result<()> {
     crate::files::write_atomic(path, kept)
 }
 
+/// Writes `rollout`, collected ahead for update `update`, next to the checkpoint (atomically),
+/// or removes an earlier one when there is none.
+fn save_rollout_ahead(path: &Path, update: usize, rollout: Option<&Rollout>) -> Result<()> {
+    match rollout {
+        Some(r) => crate::files::write_atomic(path, postcard::to_stdvec(&(update, r))?),
+        None if path.exists() => std::fs::remove_file(path)
+            .with_context(|| format!("cannot remove the stale {}", path.display())),
+        None => Ok(()),
+    }
+}
+
+/// The rollout saved ahead of update `update`, if the checkpoint has one for that update (a
+/// file for another update is what a crash between two checkpoint files leaves: ignored).
+fn load_rollout_ahead(path: &Path, update: usize) -> Result<Option<Rollout>> {
+    if !path.exists() {
+        return Ok(None);
+    }
+    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let (index, rollout): (usize, Rollout) = postcard::from_bytes(&bytes).with_context(|| {
+        format!(
+            "{} is not a rollout saved by this version of `bnbrl train`",
+            path.display()
+        )
+    })?;
+    Ok((index == update).then_some(rollout))
+}
+
 fn append_row<T: Serialize>(path: &Path, row: &T) -> Result<()> {
     let exists = path.exists();
     let file = std::fs::OpenOptions::new()
@@ -357,7 +390,20 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
                 paths.checkpoint_optim.display()
             )
         })?;
-        envs.restore(&s.envs, &s.crowds)?;
+        // Checkpoints written before observer.bin existed resume by replay alone.
+        let observer = if paths.checkpoint_observer.exists() {
+            let bytes = std::fs::read(&paths.checkpoint_observer)
+                .with_context(|| format!("cannot read {}", paths.checkpoint_observer.display()))?;
+            Some(postcard::from_bytes(&bytes).with_context(|| {
+                format!(
+                    "{} is not an observation state of this version",
+                    paths.checkpoint_observer.display()
+                )
+            })?)
+        } else {
+            None
+        };
+        envs.restore(&s.envs, &s.crowds, observer)?;
         anyhow::ensure!(
             s.agent_state.len() == agent.state().len() && s.keep.len() == n,
             "{} does not match this network's recurrent state",
@@ -421,8 +467,16 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
                            optim: &burn::optim::ModuleOptimizer,
                            state: &mut TrainState,
                            envs: &TrainEnvs,
-                           agent: &Agent|
+                           agent: &Agent,
+                           ahead: Option<&Rollout>|
      -> Result<()> {
+        // The rollout collected ahead goes first: the state written after it describes the
+        // environments as that rollout left them.
+        save_rollout_ahead(&paths.checkpoint_rollout, state.update, ahead)?;
+        crate::files::write_atomic(
+            &paths.checkpoint_observer,
+            postcard::to_stdvec(&envs.observer_state())?,
+        )?;
         state.envs = envs.snapshots();
         state.crowds = envs.crowd_sizes();
         state.agent_state = agent.state().to_vec();
@@ -439,12 +493,50 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
 
     let complexity = ppo::ComplexityTerm::from_config(&config.policy.bayes);
     let steps_at_start = state.global_step;
+    // The rollout the next update trains on when it was collected ahead (overlap_rollout),
+    // restored with the checkpoint on resume.
+    let mut ahead: Option<Rollout> = if opts.resume {
+        load_rollout_ahead(&paths.checkpoint_rollout, state.update)?
+    } else {
+        None
+    };
     let mut rollout = Rollout::new(n);
+    let mut spare = Rollout::new(n);
     let mut ended = Vec::new();
     let mut done_here = 0usize;
     let mut last_sr = None;
     let mut interrupted = false;
     let mut profile = Profile::default();
+    // Rollout `index` of the run, acted by `agent` as it is (every draw is keyed by the index).
+    let collect = |index: usize,
+                   into: &mut Rollout,
+                   envs: &mut TrainEnvs,
+                   agent: &mut Agent,
+                   keep: &mut [bool],
+                   ended: &mut Vec<EpisodeEnd>,
+                   acting_s: &mut f64|
+     -> Result<()> {
+        envs.set_crowd_size(t.crowd_size((index * per_update) as u64, config.sim.human_count));
+        agent.refresh_log_std();
+        // Bayesian layers: one weight sample per `noise_every` updates, a function of the
+        // seed and the update index (so a resumed run draws the same samples).
+        let sample = (index / config.policy.bayes.noise_every) as u64;
+        let mut weight_rng = rng_from(mix64(t.seed ^ WEIGHT_NOISE_TAG), sample);
+        let weight_noise = agent.model.draw_weight_noise(&mut weight_rng);
+        agent.set_weight_noise(weight_noise);
+        let mut noise = rng_from(mix64(t.seed ^ ACTION_NOISE_TAG), index as u64);
+        into.collect(
+            t.rollout,
+            envs,
+            agent,
+            keep,
+            Some(&mut noise),
+            t.gamma,
+            t.reward_scale,
+            ended,
+            acting_s,
+        )
+    };
     while state.update < total_updates {
         if crate::progress::interrupt_requested() {
             interrupted = true;
@@ -454,34 +546,23 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
             break;
         }
         let update = state.update;
-        let crowd = t.crowd_size(state.global_step, config.sim.human_count);
-        envs.set_crowd_size(crowd);
-        agent.model = for_acting(&model);
-        agent.refresh_log_std();
-        // Bayesian layers: one weight sample per `noise_every` updates, a function of the
-        // seed and the update index (so a resumed run draws the same samples).
-        let sample = (update / config.policy.bayes.noise_every) as u64;
-        let mut weight_rng = rng_from(mix64(t.seed ^ WEIGHT_NOISE_TAG), sample);
-        let weight_noise = agent.model.draw_weight_noise(&mut weight_rng);
-        agent.set_weight_noise(weight_noise);
-        let mut noise = rng_from(mix64(t.seed ^ ACTION_NOISE_TAG), update as u64);
         ended.clear();
-        rollout.collect(
-            t.rollout,
-            &mut envs,
-            &mut agent,
-            &mut state.keep,
-            Some(&mut noise),
-            t.gamma,
-            t.reward_scale,
-            &mut ended,
-            &mut profile.acting_s,
-        )?;
-        for end in &ended {
-            if state.recent.len() == RECENT_EPISODES {
-                state.recent.pop_front();
+        match ahead.take() {
+            Some(r) => {
+                spare = std::mem::replace(&mut rollout, r);
             }
-            state.recent.push_back(*end);
+            None => {
+                agent.model = for_acting(&model);
+                collect(
+                    update,
+                    &mut rollout,
+                    &mut envs,
+                    &mut agent,
+                    &mut state.keep,
+                    &mut ended,
+                    &mut profile.acting_s,
+                )?;
+            }
         }
         let lr = if t.lr_anneal {
             t.lr * (1.0 - update as f64 / total_updates as f64)
@@ -490,24 +571,66 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
         };
         let mut shuffle = rng_from(mix64(t.seed ^ SHUFFLE_TAG), update as u64);
         let updating = Instant::now();
-        let (next, stats): (ActorCritic, UpdateStats) = ppo::update(
-            model,
-            &mut optim,
-            &rollout,
-            t,
-            lr,
-            complexity,
-            &mut shuffle,
-            &device,
-        )
-        .with_context(|| {
-            format!(
-                "update {update}: the last good checkpoint is in {}",
-                dir.join("checkpoint").display()
+        let mut run_update = |model: ActorCritic, optim: &mut burn::optim::ModuleOptimizer| {
+            ppo::update(
+                model,
+                optim,
+                &rollout,
+                t,
+                lr,
+                complexity,
+                &mut shuffle,
+                &device,
             )
-        })?;
+            .with_context(|| {
+                format!(
+                    "update {update}: the last good checkpoint is in {}",
+                    dir.join("checkpoint").display()
+                )
+            })
+        };
+        let (next, stats): (ActorCritic, UpdateStats) =
+            if t.overlap_rollout && update + 1 < total_updates {
+                // Rollout update + 1, acted by the weights this update starts from, on a
+                // second thread while this one trains (its episodes are counted now).
+                agent.model = for_acting(&model);
+                let mut acting_s = 0.0;
+                let (trained, collected) = std::thread::scope(|scope| {
+                    let collector = scope.spawn(|| {
+                        collect(
+                            update + 1,
+                            &mut spare,
+                            &mut envs,
+                            &mut agent,
+                            &mut state.keep,
+                            &mut ended,
+                            &mut acting_s,
+                        )
+                    });
+                    let trained = run_update(model, &mut optim);
+                    let collected = collector
+                        .join()
+                        .map_err(|_| anyhow::anyhow!("the rollout thread panicked"));
+                    (trained, collected)
+                });
+                profile.acting_s += acting_s;
+                collected??;
+                let trained = trained?;
+                ahead = Some(std::mem::replace(&mut spare, Rollout::new(n)));
+                trained
+            } else {
+                run_update(model, &mut optim)?
+            };
         model = next;
         profile.update_s += updating.elapsed().as_secs_f64();
+        // Episodes that ended in the rollout collected in this iteration (with overlap, the
+        // one collected ahead).
+        for end in &ended {
+            if state.recent.len() == RECENT_EPISODES {
+                state.recent.pop_front();
+            }
+            state.recent.push_back(*end);
+        }
         state.update += 1;
         state.global_step += per_update as u64;
         done_here += 1;
@@ -539,6 +662,7 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
         let stage = if t.curriculum.is_empty() {
             String::new()
         } else {
+            let crowd = t.crowd_size((update * per_update) as u64, config.sim.human_count);
             format!("  {crowd} humans")
         };
         bar.set_message(format!(
@@ -574,11 +698,11 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
         }
         // The last update's checkpoint is written after the loop.
         if state.update.is_multiple_of(t.checkpoint_every) && state.update < total_updates {
-            save_checkpoint(&model, &optim, &mut state, &envs, &agent)?;
+            save_checkpoint(&model, &optim, &mut state, &envs, &agent, ahead.as_ref())?;
         }
     }
     // Whatever stopped the loop, the folder ends with a checkpoint of the last update.
-    save_checkpoint(&model, &optim, &mut state, &envs, &agent)?;
+    save_checkpoint(&model, &optim, &mut state, &envs, &agent, ahead.as_ref())?;
     bar.finish_and_clear();
     let elapsed = started.elapsed().as_secs_f64();
     profile.simulator_s = envs.sim_seconds;
@@ -676,8 +800,10 @@ pub(crate) mod tests {
             let out = train(&whole, opts(false, None)).unwrap();
             assert_eq!(out.updates, 4);
 
+            // Stopped after one update, in mid-episode with beliefs formed (bnbrl_plus): the
+            // observation state must be saved, a replay of the episode does not rebuild it.
             let split = tiny_config(&dir.path().join("split"), kind);
-            assert_eq!(train(&split, opts(false, Some(2))).unwrap().updates, 2);
+            assert_eq!(train(&split, opts(false, Some(1))).unwrap().updates, 1);
             assert_eq!(train(&split, opts(true, None)).unwrap().updates, 4);
             // Burnpack files carry random parameter ids: compare what the weights compute.
             let a = fingerprint(&whole, &dir.path().join("whole/model.bpk"));
@@ -701,6 +827,69 @@ pub(crate) mod tests {
                 "{kind:?}: the logs differ beyond the speed column"
             );
         }
+    }
+
+    #[test]
+    fn overlapped_rollouts_resume_exactly_and_are_saved_with_the_checkpoint() {
+        for kind in [PolicyKind::GstHhAttn, PolicyKind::BnbrlPlus] {
+            let dir = tempfile::tempdir().unwrap();
+            let mut whole = tiny_config(&dir.path().join("whole"), kind);
+            whole.train.overlap_rollout = true;
+            assert_eq!(train(&whole, opts(false, None)).unwrap().updates, 4);
+
+            let mut split = tiny_config(&dir.path().join("split"), kind);
+            split.train.overlap_rollout = true;
+            assert_eq!(train(&split, opts(false, Some(2))).unwrap().updates, 2);
+            let ahead = dir.path().join("split/checkpoint/rollout_ahead.bin");
+            assert!(
+                ahead.exists(),
+                "a stopped overlapped run keeps its next rollout"
+            );
+            assert_eq!(train(&split, opts(true, None)).unwrap().updates, 4);
+            assert!(!ahead.exists(), "a finished run has no rollout ahead");
+            let a = fingerprint(&whole, &dir.path().join("whole/model.bpk"));
+            let b = fingerprint(&split, &dir.path().join("split/model.bpk"));
+            assert_eq!(a, b, "{kind:?}: resumed overlapped weights differ");
+            let rows = |p: &str| std::fs::read_to_string(dir.path().join(p)).unwrap();
+            let no_sps = |text: String| -> Vec<String> {
+                text.lines()
+                    .map(|l| {
+                        let mut f: Vec<&str> = l.split(',').collect();
+                        f[2] = "";
+                        f.join(",")
+                    })
+                    .collect()
+            };
+            assert_eq!(
+                no_sps(rows("whole/progress.csv")),
+                no_sps(rows("split/progress.csv"))
+            );
+        }
+    }
+
+    #[test]
+    fn overlap_trains_later_updates_on_rollouts_acted_one_update_earlier() {
+        let dir = tempfile::tempdir().unwrap();
+        let sync = tiny_config(&dir.path().join("sync"), PolicyKind::GstHhAttn);
+        let mut lagged = tiny_config(&dir.path().join("lagged"), PolicyKind::GstHhAttn);
+        lagged.train.overlap_rollout = true;
+        let weights = |c: &Config| fingerprint(c, &c.train.out_dir.join("model.bpk"));
+        // The first update trains on rollout 0, acted by the initial weights, either way.
+        train(&sync, opts(false, Some(1))).unwrap();
+        train(&lagged, opts(false, Some(1))).unwrap();
+        assert_eq!(weights(&sync), weights(&lagged));
+        // Rollout 1 was acted by the initial weights instead of the updated ones.
+        train(&sync, opts(true, Some(1))).unwrap();
+        train(&lagged, opts(true, Some(1))).unwrap();
+        assert_ne!(weights(&sync), weights(&lagged));
+        // Rollout 2, collected during update 1, waits in the checkpoint for update 2.
+        let ahead = load_rollout_ahead(
+            &lagged.train.out_dir.join("checkpoint/rollout_ahead.bin"),
+            2,
+        )
+        .unwrap()
+        .expect("rollout 2 was collected ahead");
+        assert_eq!(ahead.steps, lagged.train.rollout);
     }
 
     #[test]
