@@ -545,6 +545,14 @@ pub enum ComputeDevice {
     Cuda,
 }
 
+/// How `train.max_grad_norm` is applied.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GradClip {
+    PerTensor,
+    Global,
+}
+
 /// Recurrent PPO (SPEC §7). Defaults are the reference's settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -569,9 +577,12 @@ pub struct TrainConfig {
     /// Decay the learning rate linearly to 0 over `total_steps`.
     pub lr_anneal: bool,
     pub adam_eps: f64,
-    /// Each parameter tensor's gradient is rescaled to at most this L2 norm (burn clips per
-    /// tensor; the reference clips the global norm); 0 disables.
+    /// Gradients are rescaled to at most this L2 norm, as `grad_clip` says; 0 disables.
     pub max_grad_norm: f64,
+    /// What `max_grad_norm` bounds: `per_tensor` (burn's optimizer clipping, each parameter
+    /// tensor on its own; the shipped models were trained so) or `global` (the norm of all
+    /// gradients together, PyTorch's `clip_grad_norm_`, which the reference uses).
+    pub grad_clip: GradClip,
     pub gamma: f64,
     pub gae_lambda: f64,
     /// Normalise advantages over each rollout.
@@ -655,6 +666,7 @@ impl Default for TrainConfig {
             lr_anneal: false,
             adam_eps: 1e-5,
             max_grad_norm: 0.5,
+            grad_clip: GradClip::PerTensor,
             gamma: 0.99,
             gae_lambda: 0.95,
             normalize_advantages: true,
@@ -1360,6 +1372,8 @@ mod tests {
         assert!(msg.contains("predictor.parallel_parts = 0"), "{msg}");
         let msg = parse_err("[train]\nreward_scale = 0.0\n");
         assert!(msg.contains("train.reward_scale = 0"), "{msg}");
+        let msg = parse_err("[train]\ngrad_clip = \"layerwise\"\n");
+        assert!(msg.contains("train.grad_clip"), "{msg}");
     }
 
     #[test]

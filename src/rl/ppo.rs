@@ -8,7 +8,7 @@ use rand_chacha::ChaCha8Rng;
 
 use std::time::Instant;
 
-use crate::config::TrainConfig;
+use crate::config::{GradClip, TrainConfig};
 use crate::nn::bayes::BayesPrior;
 use crate::nn::{gaussian_entropy, gaussian_log_prob, tensor};
 use crate::policy::features::Observations;
@@ -291,6 +291,47 @@ fn gather(
     }
 }
 
+/// Rescales every gradient of `model` in `grads` by min(1, max_norm / (‖g‖ + 10⁻⁶)), ‖g‖ the
+/// L2 norm of all of them together (PyTorch's `clip_grad_norm_`); returns ‖g‖.
+pub fn clip_global_norm(model: &ActorCritic, grads: &mut GradientsParams, max_norm: f64) -> f64 {
+    use burn::module::{ModuleVisitor, Param};
+    struct SquaredNorm<'a> {
+        grads: &'a GradientsParams,
+        sum: Option<Tensor<1>>,
+    }
+    impl ModuleVisitor for SquaredNorm<'_> {
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            if let Some(g) = self.grads.get::<D>(param.id) {
+                let s = g.square().sum();
+                self.sum = Some(match self.sum.take() {
+                    Some(acc) => acc + s,
+                    None => s,
+                });
+            }
+        }
+    }
+    struct Scale<'a> {
+        grads: &'a mut GradientsParams,
+        factor: f64,
+    }
+    impl ModuleVisitor for Scale<'_> {
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            if let Some(g) = self.grads.remove::<D>(param.id) {
+                self.grads.register(param.id, g * self.factor);
+            }
+        }
+    }
+    let mut norm = SquaredNorm { grads, sum: None };
+    model.visit(&mut norm);
+    let Some(sum) = norm.sum else { return 0.0 };
+    let total = f64::from(sum.into_scalar::<f32>()).sqrt();
+    let factor = max_norm / (total + 1e-6);
+    if factor < 1.0 {
+        model.visit(&mut Scale { grads, factor });
+    }
+    total
+}
+
 /// One PPO update (all epochs and minibatches) of `model` on `rollout`. Fails on a non-finite
 /// loss, leaving the caller's last checkpoint as the last good state.
 #[allow(clippy::too_many_arguments)]
@@ -359,7 +400,10 @@ pub fn update(
                 loss_value.is_finite(),
                 "non-finite PPO loss ({loss_value}); training stopped"
             );
-            let grads = GradientsParams::from_grads(loss.backward(), &model);
+            let mut grads = GradientsParams::from_grads(loss.backward(), &model);
+            if cfg.grad_clip == GradClip::Global && cfg.max_grad_norm > 0.0 {
+                clip_global_norm(&model, &mut grads, cfg.max_grad_norm);
+            }
             model = optim.step(lr, model, grads);
             let ratio = ratio.detach();
             let log_ratio = log_ratio.detach();
@@ -527,6 +571,58 @@ mod tests {
         )
         .expect_err("a NaN reward must stop the update");
         assert!(err.to_string().contains("non-finite"), "{err}");
+    }
+
+    /// Every gradient of `model` in `grads`, flattened in visiting order.
+    fn flat_grads(model: &ActorCritic, grads: &GradientsParams) -> Vec<f32> {
+        use burn::module::{ModuleVisitor, Param};
+        struct Collect<'a>(&'a GradientsParams, Vec<f32>);
+        impl ModuleVisitor for Collect<'_> {
+            fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+                if let Some(g) = self.0.get::<D>(param.id) {
+                    self.1.extend(g.into_data().try_to_vec::<f32>().unwrap());
+                }
+            }
+        }
+        let mut c = Collect(grads, Vec::new());
+        model.visit(&mut c);
+        c.1
+    }
+
+    #[test]
+    fn global_clipping_scales_all_gradients_together_to_the_bound() {
+        let dir = tempfile::tempdir().unwrap();
+        let c =
+            crate::rl::train::tests::tiny_config(dir.path(), crate::config::PolicyKind::GstHhAttn);
+        let r = mean_action_rollout(&c, 3, 1.0);
+        let ad = Device::flex().autodiff();
+        let model = crate::rl::train::new_model(&c, &ad);
+        let mb = gather(&r, &[0, 1], &r.rewards, &r.rewards, model.state_dim(), &ad);
+        let out = model.forward(&mb.input, mb.state, None);
+        let loss = (out.mean.sum() + out.value.sum()) * 100.0;
+        let grads = GradientsParams::from_grads(loss.backward(), &model);
+        let before = flat_grads(&model, &grads);
+        let norm = |v: &[f32]| v.iter().map(|x| f64::from(*x).powi(2)).sum::<f64>().sqrt();
+        let total = norm(&before);
+        assert!(
+            total > 1.0,
+            "the test needs a gradient above the bound ({total})"
+        );
+
+        let mut clipped = grads;
+        let reported = clip_global_norm(&model, &mut clipped, 0.5);
+        assert!((reported - total).abs() < 1e-3 * total);
+        let after = flat_grads(&model, &clipped);
+        assert!((norm(&after) - 0.5).abs() < 1e-4, "{}", norm(&after));
+        // One factor for every tensor: the direction of the whole gradient is kept.
+        let factor = 0.5 / (total + 1e-6);
+        for (a, b) in after.iter().zip(&before) {
+            assert!((f64::from(*a) - f64::from(*b) * factor).abs() < 1e-6);
+        }
+        // Below the bound nothing changes.
+        let mut untouched = clipped;
+        clip_global_norm(&model, &mut untouched, 10.0);
+        assert_eq!(flat_grads(&model, &untouched), after);
     }
 
     #[test]

@@ -27,7 +27,7 @@ use serde::{Deserialize, Serialize};
 
 use super::envs::{EnvSnapshot, EpisodeEnd, TrainEnvs};
 use super::ppo::{self, Rollout, UpdateStats};
-use crate::config::Config;
+use crate::config::{Config, GradClip};
 use crate::policy::learned::Agent;
 use crate::policy::net::ActorCritic;
 use crate::sim::Outcome;
@@ -337,9 +337,11 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
     let mut model = new_model(config, &device);
     let mut optim = AdamConfig::new()
         .with_epsilon(t.adam_eps as f32)
-        .with_grad_clipping((t.max_grad_norm > 0.0).then_some(
-            burn::grad_clipping::GradientClippingConfig::Norm(t.max_grad_norm as f32),
-        ))
+        .with_grad_clipping(
+            (t.max_grad_norm > 0.0 && t.grad_clip == GradClip::PerTensor).then_some(
+                burn::grad_clipping::GradientClippingConfig::Norm(t.max_grad_norm as f32),
+            ),
+        )
         .init();
     let mut envs = TrainEnvs::new(config)?;
     let n = envs.len();
