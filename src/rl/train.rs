@@ -781,6 +781,19 @@ pub(crate) mod tests {
         v
     }
 
+    /// The rows of a progress.csv with the speed column (wall-clock dependent) blanked.
+    fn progress_without_speed(path: &Path) -> Vec<String> {
+        std::fs::read_to_string(path)
+            .unwrap()
+            .lines()
+            .map(|l| {
+                let mut f: Vec<&str> = l.split(',').collect();
+                f[2] = "";
+                f.join(",")
+            })
+            .collect()
+    }
+
     fn opts(resume: bool, max_updates: Option<usize>) -> TrainOptions<'static> {
         TrainOptions {
             progress: false,
@@ -813,19 +826,9 @@ pub(crate) mod tests {
             assert_eq!(a, b, "{kind:?}: resumed weights differ");
             let fresh = fingerprint(&whole, &dir.path().join("whole/checkpoint/model.bpk"));
             assert_eq!(a, fresh);
-            let rows = |p: &str| std::fs::read_to_string(dir.path().join(p)).unwrap();
-            let strip_sps = |text: String| -> Vec<String> {
-                text.lines()
-                    .map(|l| {
-                        let mut f: Vec<&str> = l.split(',').collect();
-                        f[2] = "";
-                        f.join(",")
-                    })
-                    .collect()
-            };
             assert_eq!(
-                strip_sps(rows("whole/progress.csv")),
-                strip_sps(rows("split/progress.csv")),
+                progress_without_speed(&dir.path().join("whole/progress.csv")),
+                progress_without_speed(&dir.path().join("split/progress.csv")),
                 "{kind:?}: the logs differ beyond the speed column"
             );
         }
@@ -852,19 +855,10 @@ pub(crate) mod tests {
             let a = fingerprint(&whole, &dir.path().join("whole/model.bpk"));
             let b = fingerprint(&split, &dir.path().join("split/model.bpk"));
             assert_eq!(a, b, "{kind:?}: resumed overlapped weights differ");
-            let rows = |p: &str| std::fs::read_to_string(dir.path().join(p)).unwrap();
-            let no_sps = |text: String| -> Vec<String> {
-                text.lines()
-                    .map(|l| {
-                        let mut f: Vec<&str> = l.split(',').collect();
-                        f[2] = "";
-                        f.join(",")
-                    })
-                    .collect()
-            };
             assert_eq!(
-                no_sps(rows("whole/progress.csv")),
-                no_sps(rows("split/progress.csv"))
+                progress_without_speed(&dir.path().join("whole/progress.csv")),
+                progress_without_speed(&dir.path().join("split/progress.csv")),
+                "{kind:?}: the overlapped logs differ beyond the speed column"
             );
         }
     }
