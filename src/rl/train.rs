@@ -8,12 +8,15 @@
 //! - `validation.csv` — periodic evaluations on validation seeds (mean action);
 //! - `learning_curve.svg` — both logs drawn, rewritten at every checkpoint;
 //! - `checkpoint/` — weights, Adam state and the training state (environment snapshots,
-//!   recurrent states, counters), each written to a temporary file and renamed.
+//!   recurrent states, counters), the observation state (`observer.bin`: histories, last
+//!   predictions, belief trackers) and, with `train.overlap_rollout`, the rollout collected
+//!   ahead of the next update (`rollout_ahead.bin`), each written to a temporary file and
+//!   renamed.
 //!
 //! Exact resumption: the action noise and the minibatch shuffle of update u come from
-//! generators seeded by (train.seed, u), the environments are rebuilt by replaying their
-//! current episode's actions, and the recurrent states are saved, so N updates in one run equal
-//! N/2 + `--resume` N/2.
+//! generators seeded by (train.seed, u), the worlds are rebuilt by replaying their current
+//! episode's actions, and the recurrent and observation states are saved, so N updates in one
+//! run equal N/2 + `--resume` N/2.
 
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
