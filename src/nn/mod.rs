@@ -54,20 +54,16 @@ impl Mlp {
 
     /// Applies the MLP to the last dimension of `x` (any rank ≥ 2 is flattened to 2 first).
     pub fn forward<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
-        let dims = x.dims();
-        let rows: usize = dims[..D - 1].iter().product();
-        let mut h: Tensor<2> = x.reshape([rows, dims[D - 1]]);
-        let n = self.layers.len();
-        for (i, layer) in self.layers.iter().enumerate() {
-            h = layer.forward(h);
-            if i + 1 < n || self.activate_last {
-                h = if self.tanh { h.tanh() } else { relu(h) };
+        on_rows(x, |mut h| {
+            let n = self.layers.len();
+            for (i, layer) in self.layers.iter().enumerate() {
+                h = layer.forward(h);
+                if i + 1 < n || self.activate_last {
+                    h = if self.tanh { h.tanh() } else { relu(h) };
+                }
             }
-        }
-        let out = h.dims()[1];
-        let mut shape = dims;
-        shape[D - 1] = out;
-        h.reshape(shape)
+            h
+        })
     }
 }
 
@@ -77,12 +73,15 @@ impl Mlp {
 /// gradient is then B products `[in, N] × [N, out]` summed afterwards; one `[B·N, in]` matmul
 /// measured ≈ 2× faster for the PPO update of the compact networks.
 pub fn linear_rows<const D: usize>(layer: &Linear, x: Tensor<D>) -> Tensor<D> {
-    if D == 2 {
-        return layer.forward(x);
-    }
+    on_rows(x, |rows| layer.forward(rows))
+}
+
+/// `f` applied to `x` with every leading dimension flattened into rows `[R, last]`; the
+/// result's rows are unflattened back, its last dimension as `f` made it.
+fn on_rows<const D: usize>(x: Tensor<D>, f: impl FnOnce(Tensor<2>) -> Tensor<2>) -> Tensor<D> {
     let dims = x.dims();
     let rows: usize = dims[..D - 1].iter().product();
-    let y: Tensor<2> = layer.forward(x.reshape([rows, dims[D - 1]]));
+    let y = f(x.reshape([rows, dims[D - 1]]));
     let mut shape = dims;
     shape[D - 1] = y.dims()[1];
     y.reshape(shape)

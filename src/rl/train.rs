@@ -290,20 +290,27 @@ fn save_rollout_ahead(path: &Path, update: usize, rollout: Option<&Rollout>) -> 
     }
 }
 
-/// The rollout saved ahead of update `update`, if the checkpoint has one for that update (a
-/// file for another update is what a crash between two checkpoint files leaves: ignored).
-fn load_rollout_ahead(path: &Path, update: usize) -> Result<Option<Rollout>> {
+/// The optional checkpoint file `path` decoded (none when it does not exist); `what` names
+/// its content in the error.
+fn load_optional<T: serde::de::DeserializeOwned>(path: &Path, what: &str) -> Result<Option<T>> {
     if !path.exists() {
         return Ok(None);
     }
     let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let (index, rollout): (usize, Rollout) = postcard::from_bytes(&bytes).with_context(|| {
+    let value = postcard::from_bytes(&bytes).with_context(|| {
         format!(
-            "{} is not a rollout saved by this version of `bnbrl train`",
+            "{} is not {what} saved by this version of `bnbrl train`",
             path.display()
         )
     })?;
-    Ok((index == update).then_some(rollout))
+    Ok(Some(value))
+}
+
+/// The rollout saved ahead of update `update`, if the checkpoint has one for that update (a
+/// file for another update is what a crash between two checkpoint files leaves: ignored).
+fn load_rollout_ahead(path: &Path, update: usize) -> Result<Option<Rollout>> {
+    let saved: Option<(usize, Rollout)> = load_optional(path, "a rollout")?;
+    Ok(saved.and_then(|(index, rollout)| (index == update).then_some(rollout)))
 }
 
 fn append_row<T: Serialize>(path: &Path, row: &T) -> Result<()> {
@@ -396,18 +403,7 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
             )
         })?;
         // Checkpoints written before observer.bin existed resume by replay alone.
-        let observer = if paths.checkpoint_observer.exists() {
-            let bytes = std::fs::read(&paths.checkpoint_observer)
-                .with_context(|| format!("cannot read {}", paths.checkpoint_observer.display()))?;
-            Some(postcard::from_bytes(&bytes).with_context(|| {
-                format!(
-                    "{} is not an observation state of this version",
-                    paths.checkpoint_observer.display()
-                )
-            })?)
-        } else {
-            None
-        };
+        let observer = load_optional(&paths.checkpoint_observer, "an observation state")?;
         envs.restore(&s.envs, &s.crowds, observer)?;
         anyhow::ensure!(
             s.agent_state.len() == agent.state().len() && s.keep.len() == n,
