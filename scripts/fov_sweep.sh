@@ -15,6 +15,8 @@
 #     --train-per-fov     first train one model per learned policy and FoV (runs/sweep/KIND_fovF,
 #                         --steps N each, default the config's train.total_steps), then evaluate those
 #     --steps N           training steps per model with --train-per-fov
+#     --model-suffix S    evaluate models/KIND$S instead of models/KIND (e.g. _fovcur, the
+#                         FoV-curriculum models); write such a sweep to its own --out
 #     --list              print one command per independent job (for GNU parallel or a cluster
 #                         scheduler) and exit; run them anywhere, then `--merge`
 #     --merge             only merge the per-job CSVs of a previous run into the output CSVs
@@ -32,6 +34,7 @@ jobs=$(nproc 2>/dev/null || echo 2)
 blink=0
 train_per_fov=0
 steps=""
+model_suffix=""
 mode=run
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -45,7 +48,8 @@ while [ $# -gt 0 ]; do
     --steps) steps="$2"; shift 2 ;;
     --list) mode=list; shift ;;
     --merge) mode=merge; shift ;;
-    -h|--help) sed -n '2,24p' "$0"; exit 0 ;;
+    --model-suffix) model_suffix="$2"; shift 2 ;;
+    -h|--help) sed -n '2,26p' "$0"; exit 0 ;;
     *) echo "unknown option: $1 (see --help)" >&2; exit 2 ;;
   esac
 done
@@ -57,6 +61,15 @@ blink_out="$(dirname "$out")/blink.csv"
 threads=$(( jobs > 1 ? 1 : 0 ))
 
 learned() { [ "$1" != orca ]; }
+
+# The eval arguments naming a policy's model: the shipped models/KIND, or models/KIND$suffix.
+model() {
+  if learned "$1" && [ -n "$model_suffix" ]; then
+    echo "--checkpoint models/$1$model_suffix"
+  else
+    echo "--policy $1"
+  fi
+}
 
 # The commands of every independent job, one per line.
 job_commands() {
@@ -70,11 +83,11 @@ job_commands() {
         # Resumes a run that was stopped, so a rescheduled job continues where it left off.
         echo "if [ -f $run/checkpoint/state.bin ]; then $train --resume; else $train; fi && $bin eval --checkpoint $run --fov $fov --episodes $episodes --threads $threads --quiet --csv $parts/${policy}_fov${fov}.csv"
       else
-        echo "$bin eval --policy $policy --fov $fov --episodes $episodes --threads $threads --quiet --csv $parts/${policy}_fov${fov}.csv"
+        echo "$bin eval $(model "$policy") --fov $fov --episodes $episodes --threads $threads --quiet --csv $parts/${policy}_fov${fov}.csv"
       fi
     done
     if [ "$blink" = 1 ]; then
-      echo "$bin eval --policy $policy --fov 270 --scenario blink --episodes $episodes --threads $threads --quiet --csv $parts/${policy}_blink.csv"
+      echo "$bin eval $(model "$policy") --fov 270 --scenario blink --episodes $episodes --threads $threads --quiet --csv $parts/${policy}_blink.csv"
     fi
   done
 }
@@ -122,6 +135,15 @@ merge() {
     echo "wrote $blink_out"
   fi
 }
+
+if [ -n "$model_suffix" ]; then
+  for policy in $policies; do
+    if learned "$policy" && [ ! -d "models/$policy$model_suffix" ]; then
+      echo "--model-suffix $model_suffix: no models/$policy$model_suffix" >&2
+      exit 2
+    fi
+  done
+fi
 
 case "$mode" in
   list) job_commands; exit 0 ;;

@@ -273,6 +273,13 @@ impl ObservationBuilder {
         Ok(())
     }
 
+    /// Makes the predictor drop what it keeps between calls (see [`Predictor::forget`]).
+    pub fn forget_predictor_memory(&mut self) {
+        if let Some(p) = self.predictor.as_mut() {
+            p.forget();
+        }
+    }
+
     pub fn has_predictor(&self) -> bool {
         self.predictor.is_some()
     }
@@ -309,7 +316,9 @@ impl ObservationBuilder {
         for (e, h) in self.histories.iter().enumerate() {
             h.write_scene(&mut self.observed, e);
         }
-        predictor.predict(&self.observed, &mut self.prediction)?;
+        // The visible batch continues the previous call's (same environments, one step
+        // later); the belief batch's scenes change from call to call.
+        predictor.predict_next(&self.observed, &mut self.prediction)?;
         self.prediction_fresh.fill(true);
         if let Some(b) = self.beliefs.as_mut() {
             let h = self.humans;

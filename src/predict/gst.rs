@@ -124,6 +124,10 @@ pub struct GstBatch {
     pub last_displacement: Tensor<3>,
     /// Plain copy of `predicted`.
     pub predicted_mask: Vec<bool>,
+    /// Plain copies of `features` and `valid` (what [`GstPredictor::predict_next`] compares
+    /// with the steps it kept).
+    pub features_host: Vec<f32>,
+    pub valid_host: Vec<f32>,
 }
 
 impl GstBatch {
@@ -166,12 +170,17 @@ impl GstBatch {
         GstBatch {
             scenes: s,
             humans: n,
-            features: Tensor::from_data(TensorData::new(features, [s, n, steps, 4]), device),
-            valid: Tensor::from_data(TensorData::new(valid, [s, n, steps]), device),
+            features: Tensor::from_data(
+                TensorData::new(features.clone(), [s, n, steps, 4]),
+                device,
+            ),
+            valid: Tensor::from_data(TensorData::new(valid.clone(), [s, n, steps]), device),
             predicted: Tensor::from_data(TensorData::new(predicted, [s, n]), device),
             last_position: Tensor::from_data(TensorData::new(last, [s, n, 2]), device),
             last_displacement: Tensor::from_data(TensorData::new(last_disp, [s, n, 2]), device),
             predicted_mask,
+            features_host: features,
+            valid_host: valid,
         }
     }
 }
@@ -250,20 +259,25 @@ struct StepMask {
 
 impl StepMask {
     fn new(valid: &Tensor<2>, state_dim: usize) -> Self {
-        let [s, n] = valid.dims();
+        let [_, n] = valid.dims();
         let allowed = allowed_keys(valid, n, &valid.device());
         let bias = (allowed.clone().bool_not().float() * f64::from(MASKED)).unsqueeze_dim::<4>(1);
-        let frozen = valid
-            .clone()
-            .lower_elem(0.5)
-            .unsqueeze_dim::<3>(2)
-            .expand([s, n, state_dim]);
         StepMask {
             allowed,
             bias,
-            frozen,
+            frozen: frozen(valid, state_dim),
         }
     }
+}
+
+/// `[S, N]` validity → `[S, N, D]`: the humans whose LSTM state is carried over unchanged.
+fn frozen(valid: &Tensor<2>, state_dim: usize) -> Tensor<3, Bool> {
+    let [s, n] = valid.dims();
+    valid
+        .clone()
+        .lower_elem(0.5)
+        .unsqueeze_dim::<3>(2)
+        .expand([s, n, state_dim])
 }
 
 impl EdgeSelector {
@@ -365,52 +379,132 @@ impl SpatialLayer {
     }
 }
 
+/// tanh(x) as 2σ(2x) − 1. Flex evaluates `tanh` element by element with libm's `tanhf`
+/// (through `expm1f`), ≈ 3× the cost of the `expf` in its sigmoid: in a profile of a
+/// `bnbrl_plus` training run the predictor's LSTM tanh alone took ≈ 10 % of the CPU time.
+/// The identity is exact in real arithmetic; in f32 it differs from `tanhf` by ≲ 1e-7 absolute.
+fn tanh_via_sigmoid<const D: usize>(x: Tensor<D>) -> Tensor<D> {
+    sigmoid(x * 2.0) * 2.0 - 1.0
+}
+
 impl LstmCell {
-    fn forward(&self, x: Tensor<3>, h: Tensor<3>, c: Tensor<3>) -> (Tensor<3>, Tensor<3>) {
+    /// The input half of the gate pre-activations, `W_x x + b` `[S, N, 4·dim]`: it depends on
+    /// the step's input alone, so [`GstPredictor::predict_next`] keeps it between calls.
+    fn input_gates(&self, x: Tensor<3>) -> Tensor<3> {
+        self.input.forward(x)
+    }
+
+    /// One step from the input gates; `scale` `[1, 1, 4·dim]` is 1 on the i, f, o blocks and 2
+    /// on the cell candidate's, so that one sigmoid serves all four (tanh(x) = 2σ(2x) − 1).
+    fn recur(
+        &self,
+        input_gates: Tensor<3>,
+        scale: &Tensor<3>,
+        h: Tensor<3>,
+        c: Tensor<3>,
+    ) -> (Tensor<3>, Tensor<3>) {
         let d = self.dim;
-        let gates = self.input.forward(x) + self.hidden.forward(h);
-        let i = sigmoid(gates.clone().narrow(2, 0, d));
-        let f = sigmoid(gates.clone().narrow(2, d, d));
-        let g = gates.clone().narrow(2, 2 * d, d).tanh();
-        let o = sigmoid(gates.narrow(2, 3 * d, d));
+        let gates = sigmoid((input_gates + self.hidden.forward(h)) * scale.clone());
+        let i = gates.clone().narrow(2, 0, d);
+        let f = gates.clone().narrow(2, d, d);
+        let g = gates.clone().narrow(2, 2 * d, d) * 2.0 - 1.0;
+        let o = gates.narrow(2, 3 * d, d);
         let c = f * c + i * g;
-        let h = o * c.clone().tanh();
+        let h = o * tanh_via_sigmoid(c.clone());
         (h, c)
+    }
+
+    /// The `scale` argument of [`LstmCell::recur`].
+    fn gate_scale(&self, device: &Device) -> Tensor<3> {
+        let d = self.dim;
+        let scale: Vec<f32> = (0..4 * d)
+            .map(|j| {
+                if (2 * d..3 * d).contains(&j) {
+                    2.0
+                } else {
+                    1.0
+                }
+            })
+            .collect();
+        Tensor::<1>::from_data(TensorData::new(scale, [4 * d]), device).reshape([1, 1, 4 * d])
     }
 }
 
 impl GstModel {
-    /// One recurrent step: embed the displacements, mix among valid humans, update the LSTM
-    /// of valid humans only.
-    fn step(
+    /// An observed or decoded step's LSTM input gates: embed the displacements, mix among
+    /// valid humans (the spatial layer), project.
+    fn input_gates(
         &self,
         features: Tensor<3>,
         mask: &StepMask,
-        state: (Tensor<3>, Tensor<3>),
         gumbel: Option<&mut GumbelSampling>,
-    ) -> (Tensor<3>, Tensor<3>) {
+    ) -> Tensor<3> {
         let x = self.embed.forward(features);
         let y = self.spatial.forward(x, mask, gumbel);
+        self.lstm.input_gates(y)
+    }
+
+    /// The LSTM step from a step's input gates, for the valid humans only (the others keep
+    /// their state).
+    fn recur(
+        &self,
+        input_gates: Tensor<3>,
+        frozen: &Tensor<3, Bool>,
+        scale: &Tensor<3>,
+        state: (Tensor<3>, Tensor<3>),
+    ) -> (Tensor<3>, Tensor<3>) {
         let (h, c) = state;
-        let (h_new, c_new) = self.lstm.forward(y, h.clone(), c.clone());
+        let (h_new, c_new) = self.lstm.recur(input_gates, scale, h.clone(), c.clone());
         (
-            h_new.mask_where(mask.frozen.clone(), h),
-            c_new.mask_where(mask.frozen.clone(), c),
+            h_new.mask_where(frozen.clone(), h),
+            c_new.mask_where(frozen.clone(), c),
         )
     }
 
+    /// Observed step `t`'s network input `[S, N, 4]` and validity `[S, N]`.
+    fn observed_step(batch: &GstBatch, t: usize) -> (Tensor<3>, Tensor<2>) {
+        let (s, n) = (batch.scenes, batch.humans);
+        let features = batch.features.clone().narrow(2, t, 1).reshape([s, n, 4]);
+        let valid = batch.valid.clone().narrow(2, t, 1).reshape([s, n]);
+        (features, valid)
+    }
+
+    /// Observed step `t`'s LSTM input gates `[S, N, 4·lstm]`.
+    fn observed_input_gates(&self, batch: &GstBatch, t: usize) -> Tensor<3> {
+        let (features, valid) = Self::observed_step(batch, t);
+        self.input_gates(features, &StepMask::new(&valid, self.lstm.dim), None)
+    }
+
     pub fn forward(&self, batch: &GstBatch, mut gumbel: Option<GumbelSampling>) -> GstOutput {
+        let d = self.lstm.dim;
+        let mut gates = Vec::with_capacity(OBS_LEN - 1);
+        for t in 0..OBS_LEN - 1 {
+            let (features, valid) = Self::observed_step(batch, t);
+            let mask = StepMask::new(&valid, d);
+            gates.push(self.input_gates(features, &mask, gumbel.as_mut()));
+        }
+        self.forward_from_gates(batch, gates, gumbel)
+    }
+
+    /// Encodes the observed steps from their input gates `gates[t]` (computed now or, for
+    /// inference, kept from an earlier call), then decodes recursively.
+    fn forward_from_gates(
+        &self,
+        batch: &GstBatch,
+        gates: Vec<Tensor<3>>,
+        mut gumbel: Option<GumbelSampling>,
+    ) -> GstOutput {
         let (s, n) = (batch.scenes, batch.humans);
         let device = batch.features.device();
         let d = self.lstm.dim;
+        let scale = self.lstm.gate_scale(&device);
         let mut state = (
             Tensor::<3>::zeros([s, n, d], &device),
             Tensor::<3>::zeros([s, n, d], &device),
         );
-        for t in 0..OBS_LEN - 1 {
-            let features = batch.features.clone().narrow(2, t, 1).reshape([s, n, 4]);
-            let valid = batch.valid.clone().narrow(2, t, 1).reshape([s, n]);
-            state = self.step(features, &StepMask::new(&valid, d), state, gumbel.as_mut());
+        for (t, g) in gates.into_iter().enumerate() {
+            let (_, valid) = Self::observed_step(batch, t);
+            state = self.recur(g, &frozen(&valid, d), &scale, state);
         }
         let decode_mask = StepMask::new(&batch.predicted, d);
         let mut mus = Vec::with_capacity(HORIZON);
@@ -437,7 +531,8 @@ impl GstModel {
                     ],
                     2,
                 );
-                state = self.step(features, &decode_mask, state, gumbel.as_mut());
+                let g = self.input_gates(features, &decode_mask, gumbel.as_mut());
+                state = self.recur(g, &decode_mask.frozen, &scale, state);
             }
             mus.push(mu.unsqueeze_dim::<4>(2));
             sigmas.push(sigma.unsqueeze_dim::<4>(2));
@@ -576,6 +671,59 @@ struct Part {
     compact: Observed,
     compact_out: Prediction,
     kept: Vec<Vec<usize>>,
+    memory: StepMemory,
+}
+
+/// Observed displacement steps per window (L − 1).
+const STEPS: usize = OBS_LEN - 1;
+
+/// What a part keeps of its last `predict_next` call, per scene and human slot of the whole
+/// batch: the network input of every observed displacement step (the 4 features and the
+/// validity) and the LSTM input gates computed from it.
+///
+/// Why this is exact: a step's input gates depend only on that step's inputs of every human
+/// of the scene (embedding, attention among the humans valid at that step, projection), never
+/// on the window around it. When all of a scene's slots show at steps 0‥L−3 exactly the
+/// inputs they showed at steps 1‥L−2 of the last call, those steps' gates are the kept ones,
+/// and only the newest step goes through the spatial layer; any other scene (a new episode,
+/// a respawned human, another batch) is computed afresh. Kept gates come from a batch of
+/// another compacted width, so they can differ from a fresh computation by float rounding;
+/// a run is deterministic as long as its sequence of calls is (training forgets at every
+/// rollout start, where a resumed run starts).
+#[derive(Default)]
+struct StepMemory {
+    /// Scenes `first..first + count` of batches `humans` slots wide; empty when nothing is kept.
+    first: usize,
+    count: usize,
+    humans: usize,
+    /// Per scene: whether its rows below hold a call.
+    filled: Vec<bool>,
+    /// `[scene][human][step]`: features ×4, validity.
+    inputs: Vec<[f32; 5]>,
+    /// `[scene][human][step][4·lstm]`.
+    gates: Vec<f32>,
+    /// Scenes that continued a kept call so far (a diagnostic).
+    continued: u64,
+}
+
+impl StepMemory {
+    fn forget(&mut self) {
+        self.filled.fill(false);
+    }
+
+    /// Fits the memory to scenes `first..first + count` of `humans` slots, forgetting
+    /// everything if the shape changed.
+    fn fit(&mut self, first: usize, count: usize, humans: usize, gate_width: usize) {
+        if (self.first, self.count, self.humans) != (first, count, humans) {
+            (self.first, self.count, self.humans) = (first, count, humans);
+            self.filled.clear();
+            self.filled.resize(count, false);
+            self.inputs.clear();
+            self.inputs.resize(count * humans * STEPS, [0.0; 5]);
+            self.gates.clear();
+            self.gates.resize(count * humans * STEPS * gate_width, 0.0);
+        }
+    }
 }
 
 impl GstPredictor {
@@ -612,6 +760,7 @@ impl Part {
             compact: Observed::default(),
             compact_out: Prediction::default(),
             kept: Vec::new(),
+            memory: StepMemory::default(),
         }
     }
 
@@ -648,12 +797,100 @@ impl Part {
         }
     }
 
-    /// Predicts this part's scenes into `self.compact_out`.
-    fn run(&mut self, observed: &Observed) -> Result<()> {
+    /// Predicts this part's scenes into `self.compact_out`; with `continuing`, reuses and
+    /// updates the kept steps (see [`StepMemory`]).
+    fn run(&mut self, observed: &Observed, continuing: bool) -> Result<()> {
         self.compact_scenes(observed);
         let batch = GstBatch::from_observed(&self.compact, &self.device);
-        let output = self.model.forward(&batch, None);
+        let output = if continuing {
+            let gates = self.gates_with_memory(&batch, observed.humans)?;
+            self.model.forward_from_gates(&batch, gates, None)
+        } else {
+            self.model.forward(&batch, None)
+        };
         output.write_prediction(&batch, &mut self.compact_out)
+    }
+
+    /// Compact human `i`'s input at step `t` of scene `j` of `batch`.
+    fn input_at(batch: &GstBatch, j: usize, i: usize, t: usize) -> [f32; 5] {
+        let a = (j * batch.humans + i) * STEPS + t;
+        let f = &batch.features_host[a * 4..a * 4 + 4];
+        [f[0], f[1], f[2], f[3], batch.valid_host[a]]
+    }
+
+    /// The observed steps' input gates of `batch` (this part's compacted scenes of a batch
+    /// `humans` slots wide), from memory where a scene continues the last call; then
+    /// remembers this call's.
+    fn gates_with_memory(&mut self, batch: &GstBatch, humans: usize) -> Result<Vec<Tensor<3>>> {
+        let (scenes, width) = (batch.scenes, batch.humans);
+        let g = 4 * self.model.lstm.dim;
+        let memory = &mut self.memory;
+        memory.fit(self.first, self.count, humans, g);
+        let slot = |j: usize, h: usize, t: usize| (j * humans + h) * STEPS + t;
+        // A scene continues when every slot's steps 0‥L−3 are the kept steps 1‥L−2 (slots
+        // not in the compacted batch are invisible throughout: all-zero inputs).
+        let continues: Vec<bool> = (0..scenes)
+            .map(|j| {
+                memory.filled[j]
+                    && (0..humans).all(|h| {
+                        let i = self.kept[j].iter().position(|&k| k == h);
+                        (0..STEPS - 1).all(|t| {
+                            let now = i.map_or([0.0; 5], |i| Self::input_at(batch, j, i, t));
+                            now.map(f32::to_bits)
+                                == memory.inputs[slot(j, h, t + 1)].map(f32::to_bits)
+                        })
+                    })
+            })
+            .collect();
+        let read = |t: Tensor<3>| -> Result<Vec<f32>> {
+            t.into_data()
+                .try_into_vec::<f32>()
+                .map_err(|e| anyhow::anyhow!("{e:?}"))
+        };
+        let newest = read(self.model.observed_input_gates(batch, STEPS - 1))?;
+        let fresh: Vec<Vec<f32>> = if continues.iter().all(|&c| c) {
+            Vec::new()
+        } else {
+            (0..STEPS - 1)
+                .map(|t| read(self.model.observed_input_gates(batch, t)))
+                .collect::<Result<_>>()?
+        };
+        // `[t][scene][compact human][g]`, and the memory rewritten for this call.
+        let mut gates = vec![0.0f32; STEPS * scenes * width * g];
+        let mut kept_gates = vec![0.0f32; scenes * humans * STEPS * g];
+        let mut kept_inputs = vec![[0.0f32; 5]; scenes * humans * STEPS];
+        for (j, (kept, &continued)) in self.kept.iter().zip(&continues).enumerate() {
+            for (i, &h) in kept.iter().enumerate() {
+                let row = (j * width + i) * g;
+                for t in 0..STEPS {
+                    let source = if t == STEPS - 1 {
+                        &newest[row..row + g]
+                    } else if continued {
+                        let k = slot(j, h, t + 1) * g;
+                        &memory.gates[k..k + g]
+                    } else {
+                        &fresh.get(t).expect("fresh gates of every older step")[row..row + g]
+                    };
+                    let at = t * scenes * width * g + row;
+                    gates[at..at + g].copy_from_slice(source);
+                    let k = slot(j, h, t);
+                    kept_gates[k * g..(k + 1) * g].copy_from_slice(source);
+                    kept_inputs[k] = Self::input_at(batch, j, i, t);
+                }
+            }
+        }
+        memory.continued += continues.iter().filter(|&&c| c).count() as u64;
+        memory.gates = kept_gates;
+        memory.inputs = kept_inputs;
+        memory.filled.fill(true);
+        let all = Tensor::<1>::from_data(
+            TensorData::new(gates, [STEPS * scenes * width * g]),
+            &self.device,
+        )
+        .reshape([STEPS, scenes, width, g]);
+        Ok((0..STEPS)
+            .map(|t| all.clone().narrow(0, t, 1).reshape([scenes, width, g]))
+            .collect())
     }
 
     /// Scatters this part's predictions into the whole batch's `out`.
@@ -680,6 +917,32 @@ impl Predictor for GstPredictor {
     }
 
     fn predict(&mut self, observed: &Observed, out: &mut Prediction) -> Result<()> {
+        self.run_parts(observed, false, out)
+    }
+
+    fn predict_next(&mut self, observed: &Observed, out: &mut Prediction) -> Result<()> {
+        self.run_parts(observed, true, out)
+    }
+
+    fn forget(&mut self) {
+        for part in &mut self.parts {
+            part.memory.forget();
+        }
+    }
+}
+
+impl GstPredictor {
+    /// How many scenes [`Predictor::predict_next`] has continued from kept steps so far.
+    pub fn continued_scenes(&self) -> u64 {
+        self.parts.iter().map(|p| p.memory.continued).sum()
+    }
+
+    fn run_parts(
+        &mut self,
+        observed: &Observed,
+        continuing: bool,
+        out: &mut Prediction,
+    ) -> Result<()> {
         use rayon::prelude::*;
         let scenes = observed.scenes;
         let used = self.parts.len().min(scenes).max(1);
@@ -694,11 +957,11 @@ impl Predictor for GstPredictor {
         }
         let parts = &mut self.parts[..used];
         if used == 1 {
-            parts[0].run(observed)?;
+            parts[0].run(observed, continuing)?;
         } else {
             parts
                 .par_iter_mut()
-                .map(|p| p.run(observed))
+                .map(|p| p.run(observed, continuing))
                 .collect::<Result<Vec<()>>>()?;
         }
         out.resize(observed.agents());
@@ -759,6 +1022,118 @@ mod tests {
         let mut out = Prediction::default();
         p.predict(obs, &mut out).unwrap();
         out
+    }
+
+    /// `calls` consecutive batches of `scenes` real FoV-270° episodes stepping one step per
+    /// call (20 human slots).
+    fn consecutive_batches(scenes: usize, calls: usize) -> Vec<Observed> {
+        let config = crate::config::Config::default();
+        let sets: Vec<_> = (0..scenes)
+            .map(|s| crate::predict::data::episode_windows(&config, 40 + s as u64, 1))
+            .collect();
+        (0..calls)
+            .map(|call| {
+                let mut obs = Observed::new(scenes, config.sim.human_count);
+                for (s, set) in sets.iter().enumerate() {
+                    let (one, _, _) = set.batch(&[call.min(set.windows - 1)]);
+                    let (p, v) = (one.positions.len(), one.visible.len());
+                    obs.positions[s * p..(s + 1) * p].copy_from_slice(&one.positions);
+                    obs.visible[s * v..(s + 1) * v].copy_from_slice(&one.visible);
+                }
+                obs
+            })
+            .collect()
+    }
+
+    fn max_difference(a: &[f32], b: &[f32]) -> f32 {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f32::max)
+    }
+
+    #[test]
+    fn tanh_via_sigmoid_matches_tanh() {
+        let device = cpu_device();
+        let xs: Vec<f32> = (-400..=400).map(|i| i as f32 * 0.05).collect();
+        let t = Tensor::<1>::from_data(TensorData::new(xs.clone(), [xs.len()]), &device);
+        let got = tanh_via_sigmoid(t).into_data().try_to_vec::<f32>().unwrap();
+        let want: Vec<f32> = xs.iter().map(|x| x.tanh()).collect();
+        assert!(
+            max_difference(&got, &want) < 3e-7,
+            "{}",
+            max_difference(&got, &want)
+        );
+    }
+
+    #[test]
+    fn predict_next_on_consecutive_steps_reuses_kept_steps_and_predicts_as_afresh() {
+        for (edge_heads, parts) in [(0, 1), (0, 2), (2, 2)] {
+            let (m, device) = model(edge_heads, 3);
+            let calls = consecutive_batches(6, 30);
+            let mut next = GstPredictor::from_model(m.clone(), device.clone()).with_parts(parts);
+            let mut fresh = GstPredictor::from_model(m.clone(), device.clone()).with_parts(parts);
+            let (mut a, mut b) = (Prediction::default(), Prediction::default());
+            for (k, obs) in calls.iter().enumerate() {
+                next.predict_next(obs, &mut a).unwrap();
+                fresh.predict(obs, &mut b).unwrap();
+                // Kept gates were computed in batches of other compacted widths: equal up to
+                // float rounding (a stale or shifted gate would move predictions by cm).
+                assert_eq!(a.predicted, b.predicted);
+                for (x, y) in [
+                    (&a.means, &b.means),
+                    (&a.sigmas, &b.sigmas),
+                    (&a.rhos, &b.rhos),
+                ] {
+                    let d = max_difference(x, y);
+                    assert!(
+                        d < 1e-4,
+                        "edge heads {edge_heads}, {parts} parts, call {k}: {d}"
+                    );
+                }
+            }
+            // All but the first call continue, except where an episode ends or a human
+            // respawns.
+            let continued = next.continued_scenes();
+            assert!(
+                continued >= 6 * 25,
+                "edge heads {edge_heads}, {parts} parts: {continued}"
+            );
+            assert_eq!(fresh.continued_scenes(), 0);
+        }
+    }
+
+    #[test]
+    fn predict_next_computes_afresh_what_does_not_continue_and_after_forget() {
+        let (m, device) = model(0, 5);
+        let calls = consecutive_batches(2, 6);
+        let mut next = GstPredictor::from_model(m.clone(), device.clone()).with_parts(2);
+        let mut fresh = GstPredictor::from_model(m, device).with_parts(2);
+        let (mut a, mut b) = (Prediction::default(), Prediction::default());
+        next.predict_next(&calls[0], &mut a).unwrap();
+        fresh.predict(&calls[0], &mut b).unwrap();
+        assert_eq!(a, b, "a first call is a fresh prediction");
+        next.predict_next(&calls[1], &mut a).unwrap();
+        assert_eq!(
+            next.continued_scenes(),
+            2,
+            "step 1 continues step 0 in both scenes"
+        );
+        // Step 4 does not continue step 1: computed afresh, bit for bit.
+        next.predict_next(&calls[4], &mut a).unwrap();
+        fresh.predict(&calls[4], &mut b).unwrap();
+        assert_eq!(next.continued_scenes(), 2);
+        assert_eq!(a, b);
+        // Step 5 would continue step 4, but not after forget.
+        next.forget();
+        next.predict_next(&calls[5], &mut a).unwrap();
+        fresh.predict(&calls[5], &mut b).unwrap();
+        assert_eq!(
+            next.continued_scenes(),
+            2,
+            "nothing is continued after forget"
+        );
+        assert_eq!(a, b);
     }
 
     #[test]

@@ -113,6 +113,19 @@ impl Prediction {
 pub trait Predictor: Send {
     fn name(&self) -> &'static str;
     fn predict(&mut self, observed: &Observed, out: &mut Prediction) -> Result<()>;
+
+    /// Predicts a batch that usually continues this predictor's previous `predict_next` batch
+    /// (the same scenes, one step later), reusing the work both windows share where it can:
+    /// GST keeps each observed step's encoder input from one call to the next. Every scene is
+    /// checked against what was kept, so a batch that does not continue is still predicted
+    /// correctly. Without memory this is [`Predictor::predict`].
+    fn predict_next(&mut self, observed: &Observed, out: &mut Prediction) -> Result<()> {
+        self.predict(observed, out)
+    }
+
+    /// Drops what `predict_next` keeps between calls, so the next call starts as if it were
+    /// the first (training does this at every rollout start, where a resumed run begins).
+    fn forget(&mut self) {}
 }
 
 /// The predictor the configuration names, with its weights loaded for GST.

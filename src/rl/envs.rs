@@ -147,6 +147,13 @@ impl TrainEnvs {
         self.builder.state()
     }
 
+    /// Drops what the predictor keeps between calls. Called at every rollout start, the
+    /// point where a resumed run begins with a fresh predictor, so a resumed run predicts
+    /// exactly as an uninterrupted one.
+    pub fn forget_predictor_memory(&mut self) {
+        self.builder.forget_predictor_memory();
+    }
+
     /// Starts every environment at its first episode.
     pub fn reset_all(&mut self) -> Result<()> {
         let snapshots = vec![EnvSnapshot::default(); self.envs.len()];

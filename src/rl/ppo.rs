@@ -77,6 +77,7 @@ impl Rollout {
         acting_s: &mut f64,
     ) -> anyhow::Result<()> {
         let n = envs.len();
+        envs.forget_predictor_memory();
         self.clear(agent.state());
         self.weight_noise = agent.weight_noise().cloned();
         let mut decision = Decision::default();

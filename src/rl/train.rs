@@ -834,6 +834,30 @@ pub(crate) mod tests {
     }
 
     #[test]
+    fn resumed_training_with_the_gst_predictor_equals_an_uninterrupted_run() {
+        // With the GST predictor, whose kept steps (`predict_next`) are live during every
+        // rollout and absent when a resumed run starts (both runs drop them at rollout
+        // starts). 20 humans, so the compacted widths vary from call to call.
+        let dir = tempfile::tempdir().unwrap();
+        let config = |name: &str| {
+            let mut c = tiny_config(&dir.path().join(name), PolicyKind::GstHhAttn);
+            c.predictor = crate::config::PredictorConfig::default();
+            c.sim.human_count = 20;
+            c.train.rollout = 10;
+            c.train.total_steps = 4 * 10 * 12;
+            c
+        };
+        let whole = config("whole");
+        assert_eq!(train(&whole, opts(false, None)).unwrap().updates, 12);
+        let split = config("split");
+        assert_eq!(train(&split, opts(false, Some(6))).unwrap().updates, 6);
+        assert_eq!(train(&split, opts(true, None)).unwrap().updates, 12);
+        let a = fingerprint(&whole, &dir.path().join("whole/model.bpk"));
+        let b = fingerprint(&split, &dir.path().join("split/model.bpk"));
+        assert_eq!(a, b, "resumed weights differ");
+    }
+
+    #[test]
     fn overlapped_rollouts_resume_exactly_and_are_saved_with_the_checkpoint() {
         for kind in [PolicyKind::GstHhAttn, PolicyKind::BnbrlPlus] {
             let dir = tempfile::tempdir().unwrap();
