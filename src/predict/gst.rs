@@ -702,6 +702,10 @@ struct StepMemory {
     inputs: Vec<[f32; 5]>,
     /// `[scene][human][step][4·lstm]`.
     gates: Vec<f32>,
+    /// The next call's `inputs` and `gates`, written while the kept ones are read, then
+    /// swapped in (reused buffers: no fresh pages per call).
+    next_inputs: Vec<[f32; 5]>,
+    next_gates: Vec<f32>,
     /// Scenes that continued a kept call so far (a diagnostic).
     continued: u64,
 }
@@ -855,10 +859,17 @@ impl Part {
                 .map(|t| read(self.model.observed_input_gates(batch, t)))
                 .collect::<Result<_>>()?
         };
-        // `[t][scene][compact human][g]`, and the memory rewritten for this call.
+        // `[t][scene][compact human][g]`, and the memory rewritten for this call (slots not
+        // in the compacted batch keep zeros: invisible throughout, their gates are never used).
         let mut gates = vec![0.0f32; STEPS * scenes * width * g];
-        let mut kept_gates = vec![0.0f32; scenes * humans * STEPS * g];
-        let mut kept_inputs = vec![[0.0f32; 5]; scenes * humans * STEPS];
+        let (mut kept_gates, mut kept_inputs) = (
+            std::mem::take(&mut memory.next_gates),
+            std::mem::take(&mut memory.next_inputs),
+        );
+        kept_gates.clear();
+        kept_gates.resize(scenes * humans * STEPS * g, 0.0);
+        kept_inputs.clear();
+        kept_inputs.resize(scenes * humans * STEPS, [0.0; 5]);
         for (j, (kept, &continued)) in self.kept.iter().zip(&continues).enumerate() {
             for (i, &h) in kept.iter().enumerate() {
                 let row = (j * width + i) * g;
@@ -880,8 +891,8 @@ impl Part {
             }
         }
         memory.continued += continues.iter().filter(|&&c| c).count() as u64;
-        memory.gates = kept_gates;
-        memory.inputs = kept_inputs;
+        memory.next_gates = std::mem::replace(&mut memory.gates, kept_gates);
+        memory.next_inputs = std::mem::replace(&mut memory.inputs, kept_inputs);
         memory.filled.fill(true);
         let all = Tensor::<1>::from_data(
             TensorData::new(gates, [STEPS * scenes * width * g]),
