@@ -34,27 +34,6 @@ fn batch(all_visible: bool) -> Observed {
     obs
 }
 
-/// `calls` consecutive batches of 16 scenes, each scene stepping one step per call through a
-/// real FoV-270° episode (as in RL; a scene wraps to its first window when its episode ends).
-fn sequence(calls: usize) -> Vec<Observed> {
-    let config = Config::default();
-    let episodes: Vec<_> = (0..16)
-        .map(|s| bnbrl::predict::data::episode_windows(&config, 100 + s as u64, 1))
-        .collect();
-    (0..calls)
-        .map(|call| {
-            let mut obs = Observed::new(16, config.sim.human_count);
-            for (s, set) in episodes.iter().enumerate() {
-                let (one, _, _) = set.batch(&[call % set.windows]);
-                let (p, v) = (one.positions.len(), one.visible.len());
-                obs.positions[s * p..(s + 1) * p].copy_from_slice(&one.positions);
-                obs.visible[s * v..(s + 1) * v].copy_from_slice(&one.visible);
-            }
-            obs
-        })
-        .collect()
-}
-
 fn predictors(c: &mut Criterion) {
     let mut out = Prediction::default();
     let device = cpu_device();
@@ -81,7 +60,7 @@ fn predictors(c: &mut Criterion) {
         }
     }
     // Consecutive steps through the predictor's per-call entry point for a continuing batch.
-    let calls = sequence(60);
+    let calls = bnbrl::predict::data::consecutive_batches(&Config::default(), 100, 16, 60);
     let model = GstConfig::default().init(&device);
     let mut gst = GstPredictor::from_model(model, device.clone()).with_parts(2);
     let mut call = 0;

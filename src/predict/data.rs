@@ -174,6 +174,32 @@ pub fn episode_windows(config: &Config, seed: u64, stride: usize) -> WindowSet {
     set
 }
 
+/// `calls` consecutive batches of `scenes` scenes as RL sees them: scene s steps one step per
+/// call through the ORCA-robot episode of seed `first_seed + s` (its stride-1 windows), and
+/// wraps to its first window when the episode's windows run out.
+pub fn consecutive_batches(
+    config: &Config,
+    first_seed: u64,
+    scenes: usize,
+    calls: usize,
+) -> Vec<Observed> {
+    let sets: Vec<WindowSet> = (0..scenes)
+        .map(|s| episode_windows(config, first_seed + s as u64, 1))
+        .collect();
+    (0..calls)
+        .map(|call| {
+            let mut obs = Observed::new(scenes, config.sim.human_count);
+            for (s, set) in sets.iter().enumerate() {
+                let (one, _, _) = set.batch(&[call % set.windows]);
+                let (p, v) = (one.positions.len(), one.visible.len());
+                obs.positions[s * p..(s + 1) * p].copy_from_slice(&one.positions);
+                obs.visible[s * v..(s + 1) * v].copy_from_slice(&one.visible);
+            }
+            obs
+        })
+        .collect()
+}
+
 fn collect_split(
     config: &Config,
     purpose_offset: u64,

@@ -1035,25 +1035,14 @@ mod tests {
         out
     }
 
-    /// `calls` consecutive batches of `scenes` real FoV-270° episodes stepping one step per
-    /// call (20 human slots).
+    /// `calls` consecutive batches of `scenes` real FoV-270° episodes (20 human slots).
     fn consecutive_batches(scenes: usize, calls: usize) -> Vec<Observed> {
-        let config = crate::config::Config::default();
-        let sets: Vec<_> = (0..scenes)
-            .map(|s| crate::predict::data::episode_windows(&config, 40 + s as u64, 1))
-            .collect();
-        (0..calls)
-            .map(|call| {
-                let mut obs = Observed::new(scenes, config.sim.human_count);
-                for (s, set) in sets.iter().enumerate() {
-                    let (one, _, _) = set.batch(&[call.min(set.windows - 1)]);
-                    let (p, v) = (one.positions.len(), one.visible.len());
-                    obs.positions[s * p..(s + 1) * p].copy_from_slice(&one.positions);
-                    obs.visible[s * v..(s + 1) * v].copy_from_slice(&one.visible);
-                }
-                obs
-            })
-            .collect()
+        crate::predict::data::consecutive_batches(
+            &crate::config::Config::default(),
+            40,
+            scenes,
+            calls,
+        )
     }
 
     fn max_difference(a: &[f32], b: &[f32]) -> f32 {
