@@ -626,6 +626,13 @@ pub struct TrainConfig {
     /// run) has that stage's number of humans; after the last stage, `sim.human_count`.
     /// Validation and evaluation always use the full crowd.
     pub curriculum: Vec<CurriculumStage>,
+    /// Environments (the first `blink_envs` of `envs`) whose training episodes run the blink
+    /// scenario of `[blink]`; the others see the standard scenario. **Beyond the SPEC**
+    /// (0, the default, trains every environment standard as the reference does): a policy
+    /// that meets total sensor drop-outs while it learns can learn to lean on its beliefs
+    /// through them. Validation stays standard.
+    #[serde(deserialize_with = "whole_number")]
+    pub blink_envs: usize,
 }
 
 /// One stage of [`TrainConfig::curriculum`] (a `[[train.curriculum]]` table).
@@ -681,6 +688,7 @@ impl Default for TrainConfig {
             threads: 0,
             device: ComputeDevice::Cpu,
             curriculum: Vec::new(),
+            blink_envs: 0,
         }
     }
 }
@@ -1280,6 +1288,7 @@ impl Config {
         c.count("train.checkpoint_every", t.checkpoint_every, 1, usize::MAX);
         c.count("train.eval_episodes", t.eval_episodes, 1, 1_000_000);
         c.count("train.threads", t.threads, 0, 1024);
+        c.count("train.blink_envs", t.blink_envs, 0, t.envs);
         let mut previous_end = 0;
         for stage in &t.curriculum {
             c.count(
@@ -1372,6 +1381,9 @@ mod tests {
         assert!(msg.contains("predictor.parallel_parts = 0"), "{msg}");
         let msg = parse_err("[train]\nreward_scale = 0.0\n");
         assert!(msg.contains("train.reward_scale = 0"), "{msg}");
+        let msg = parse_err("[train]\nenvs = 4\nminibatches = 2\nblink_envs = 5\n");
+        assert!(msg.contains("train.blink_envs = 5"), "{msg}");
+        assert!(msg.contains("0 ≤ value ≤ 4"), "{msg}");
         let msg = parse_err("[train]\ngrad_clip = \"layerwise\"\n");
         assert!(msg.contains("train.grad_clip"), "{msg}");
     }

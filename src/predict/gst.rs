@@ -430,6 +430,88 @@ impl LstmCell {
     }
 }
 
+/// How [`GstModel::forward_from_gates`] runs the LSTM cell's elementwise half (the gate
+/// nonlinearities and the state update; the two matrix products stay burn's).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum CellMath {
+    /// burn tensor operations: differentiable (predictor training).
+    Tensors,
+    /// One plain-Rust loop over the gate pre-activations, for inference: bit-identical to
+    /// `Tensors` (the same `sigmoid` formula, the same `expf`, no fused multiply-adds), but one
+    /// pass instead of ≈ 14 tensor operations that each allocate and sweep the state — in a
+    /// profile of a `bnbrl_plus` training run those passes and their allocations were ≈ 15 %
+    /// of the CPU time besides the `expf` calls themselves.
+    Host,
+}
+
+/// flex's `sigmoid` element function (burn-flex 0.22.1), so the host cell matches it bit for
+/// bit.
+#[inline]
+fn sigmoid_f32(x: f32) -> f32 {
+    if x >= 0.0 {
+        1.0 / (1.0 + (-x).exp())
+    } else {
+        let e = x.exp();
+        e / (1.0 + e)
+    }
+}
+
+/// The LSTM state of an inference pass held as plain vectors `[S·N, dim]`, with `h` also as
+/// the tensor the next step's hidden projection and the output head read.
+struct HostLstmState {
+    h: Vec<f32>,
+    c: Vec<f32>,
+    h_tensor: Tensor<3>,
+}
+
+impl HostLstmState {
+    fn zeros(s: usize, n: usize, d: usize, device: &Device) -> Self {
+        HostLstmState {
+            h: vec![0.0; s * n * d],
+            c: vec![0.0; s * n * d],
+            h_tensor: Tensor::<3>::zeros([s, n, d], device),
+        }
+    }
+
+    /// One LSTM step of [`LstmCell::recur`] for the rows (scene·human) with `active(row)`;
+    /// the others keep their state, as `mask_where(frozen, ·)` does.
+    fn recur(
+        &mut self,
+        cell: &LstmCell,
+        input_gates: Tensor<3>,
+        active: impl Fn(usize) -> bool,
+    ) -> Result<()> {
+        let [s, n, _] = input_gates.dims();
+        let d = cell.dim;
+        let device = input_gates.device();
+        let pre = (input_gates + cell.hidden.forward(self.h_tensor.clone())).into_data();
+        let pre = pre
+            .as_slice::<f32>()
+            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        for row in (0..s * n).filter(|&r| active(r)) {
+            let p = &pre[row * 4 * d..(row + 1) * 4 * d];
+            let (h, c) = (
+                &mut self.h[row * d..(row + 1) * d],
+                &mut self.c[row * d..(row + 1) * d],
+            );
+            for j in 0..d {
+                // As the tensor cell: σ of the i, f, o blocks; tanh(x) = 2σ(2x) − 1.
+                let i = sigmoid_f32(p[j]);
+                let f = sigmoid_f32(p[d + j]);
+                let g = sigmoid_f32(p[2 * d + j] * 2.0) * 2.0 - 1.0;
+                let o = sigmoid_f32(p[3 * d + j]);
+                let c_new = f * c[j] + i * g;
+                c[j] = c_new;
+                h[j] = o * (sigmoid_f32(c_new * 2.0) * 2.0 - 1.0);
+            }
+        }
+        self.h_tensor =
+            Tensor::<1>::from_data(TensorData::new(self.h.clone(), [s * n * d]), &device)
+                .reshape([s, n, d]);
+        Ok(())
+    }
+}
+
 impl GstModel {
     /// An observed or decoded step's LSTM input gates: embed the displacements, mix among
     /// valid humans (the spatial layer), project.
@@ -475,6 +557,28 @@ impl GstModel {
         self.input_gates(features, &StepMask::new(&valid, self.lstm.dim), None)
     }
 
+    /// Observed step `t`'s LSTM input gates `[M, N, 4·lstm]` of `scenes` (M of them) of
+    /// `batch` alone: attention never crosses scenes, so a scene's gates do not depend on the
+    /// other scenes of its batch.
+    fn observed_input_gates_of(&self, batch: &GstBatch, t: usize, scenes: &[usize]) -> Tensor<3> {
+        let (m, n) = (scenes.len(), batch.humans);
+        let device = batch.features.device();
+        let mut features = Vec::with_capacity(m * n * 4);
+        let mut valid = Vec::with_capacity(m * n);
+        for &j in scenes {
+            for h in 0..n {
+                let a = (j * n + h) * (OBS_LEN - 1) + t;
+                features.extend_from_slice(&batch.features_host[a * 4..a * 4 + 4]);
+                valid.push(batch.valid_host[a]);
+            }
+        }
+        let features = Tensor::<1>::from_data(TensorData::new(features, [m * n * 4]), &device)
+            .reshape([m, n, 4]);
+        let valid =
+            Tensor::<1>::from_data(TensorData::new(valid, [m * n]), &device).reshape([m, n]);
+        self.input_gates(features, &StepMask::new(&valid, self.lstm.dim), None)
+    }
+
     pub fn forward(&self, batch: &GstBatch, mut gumbel: Option<GumbelSampling>) -> GstOutput {
         let d = self.lstm.dim;
         let mut gates = Vec::with_capacity(OBS_LEN - 1);
@@ -483,7 +587,17 @@ impl GstModel {
             let mask = StepMask::new(&valid, d);
             gates.push(self.input_gates(features, &mask, gumbel.as_mut()));
         }
-        self.forward_from_gates(batch, gates, gumbel)
+        self.forward_from_gates(batch, gates, gumbel, CellMath::Tensors)
+            .expect("the tensor cell reads nothing back")
+    }
+
+    /// [`GstModel::forward`] for inference (no edge sampling noise, no gradients): the LSTM
+    /// cell's elementwise half runs as one plain loop ([`CellMath::Host`]), bit-identical.
+    pub fn forward_inference(&self, batch: &GstBatch) -> Result<GstOutput> {
+        let gates = (0..OBS_LEN - 1)
+            .map(|t| self.observed_input_gates(batch, t))
+            .collect();
+        self.forward_from_gates(batch, gates, None, CellMath::Host)
     }
 
     /// Encodes the observed steps from their input gates `gates[t]` (computed now or, for
@@ -493,7 +607,8 @@ impl GstModel {
         batch: &GstBatch,
         gates: Vec<Tensor<3>>,
         mut gumbel: Option<GumbelSampling>,
-    ) -> GstOutput {
+        math: CellMath,
+    ) -> Result<GstOutput> {
         let (s, n) = (batch.scenes, batch.humans);
         let device = batch.features.device();
         let d = self.lstm.dim;
@@ -502,9 +617,16 @@ impl GstModel {
             Tensor::<3>::zeros([s, n, d], &device),
             Tensor::<3>::zeros([s, n, d], &device),
         );
+        let mut host = (math == CellMath::Host).then(|| HostLstmState::zeros(s, n, d, &device));
         for (t, g) in gates.into_iter().enumerate() {
-            let (_, valid) = Self::observed_step(batch, t);
-            state = self.recur(g, &frozen(&valid, d), &scale, state);
+            if let Some(host) = host.as_mut() {
+                host.recur(&self.lstm, g, |row| {
+                    batch.valid_host[row * (OBS_LEN - 1) + t] >= 0.5
+                })?;
+            } else {
+                let (_, valid) = Self::observed_step(batch, t);
+                state = self.recur(g, &frozen(&valid, d), &scale, state);
+            }
         }
         let decode_mask = StepMask::new(&batch.predicted, d);
         let mut mus = Vec::with_capacity(HORIZON);
@@ -513,7 +635,8 @@ impl GstModel {
         let mut previous = batch.last_displacement.clone();
         let mut position = batch.last_position.clone();
         for k in 0..HORIZON {
-            let out = self.head.forward(state.0.clone());
+            let h = host.as_ref().map_or(&state.0, |host| &host.h_tensor);
+            let out = self.head.forward(h.clone());
             let mut mu = out.clone().narrow(2, 0, 2) * DISPLACEMENT_UNIT;
             if self.residual {
                 mu = mu + previous;
@@ -532,7 +655,11 @@ impl GstModel {
                     2,
                 );
                 let g = self.input_gates(features, &decode_mask, gumbel.as_mut());
-                state = self.recur(g, &decode_mask.frozen, &scale, state);
+                if let Some(host) = host.as_mut() {
+                    host.recur(&self.lstm, g, |row| batch.predicted_mask[row])?;
+                } else {
+                    state = self.recur(g, &decode_mask.frozen, &scale, state);
+                }
             }
             mus.push(mu.unsqueeze_dim::<4>(2));
             sigmas.push(sigma.unsqueeze_dim::<4>(2));
@@ -542,12 +669,12 @@ impl GstModel {
         let sigma = Tensor::cat(sigmas, 2);
         let rho = Tensor::cat(rhos, 2);
         let positions = mu.clone().cumsum(2) + batch.last_position.clone().unsqueeze_dim::<4>(2);
-        GstOutput {
+        Ok(GstOutput {
             mu,
             sigma,
             rho,
             positions,
-        }
+        })
     }
 }
 
@@ -808,9 +935,10 @@ impl Part {
         let batch = GstBatch::from_observed(&self.compact, &self.device);
         let output = if continuing {
             let gates = self.gates_with_memory(&batch, observed.humans)?;
-            self.model.forward_from_gates(&batch, gates, None)
+            self.model
+                .forward_from_gates(&batch, gates, None, CellMath::Host)?
         } else {
-            self.model.forward(&batch, None)
+            self.model.forward_inference(&batch)?
         };
         output.write_prediction(&batch, &mut self.compact_out)
     }
@@ -852,11 +980,22 @@ impl Part {
                 .map_err(|e| anyhow::anyhow!("{e:?}"))
         };
         let newest = read(self.model.observed_input_gates(batch, STEPS - 1))?;
-        let fresh: Vec<Vec<f32>> = if continues.iter().all(|&c| c) {
+        // The older steps of the scenes that do not continue, computed for those scenes only
+        // (`fresh_row[j]`: scene j's row in them); all of the batch when none continues.
+        let missed: Vec<usize> = (0..scenes).filter(|&j| !continues[j]).collect();
+        let mut fresh_row = vec![usize::MAX; scenes];
+        for (r, &j) in missed.iter().enumerate() {
+            fresh_row[j] = r;
+        }
+        let fresh: Vec<Vec<f32>> = if missed.is_empty() {
             Vec::new()
-        } else {
+        } else if missed.len() == scenes {
             (0..STEPS - 1)
                 .map(|t| read(self.model.observed_input_gates(batch, t)))
+                .collect::<Result<_>>()?
+        } else {
+            (0..STEPS - 1)
+                .map(|t| read(self.model.observed_input_gates_of(batch, t, &missed)))
                 .collect::<Result<_>>()?
         };
         // `[t][scene][compact human][g]`, and the memory rewritten for this call (slots not
@@ -880,7 +1019,9 @@ impl Part {
                         let k = slot(j, h, t + 1) * g;
                         &memory.gates[k..k + g]
                     } else {
-                        &fresh.get(t).expect("fresh gates of every older step")[row..row + g]
+                        let fresh_at = (fresh_row[j] * width + i) * g;
+                        &fresh.get(t).expect("fresh gates of every older step")
+                            [fresh_at..fresh_at + g]
                     };
                     let at = t * scenes * width * g + row;
                     gates[at..at + g].copy_from_slice(source);
@@ -1050,6 +1191,60 @@ mod tests {
             .zip(b)
             .map(|(x, y)| (x - y).abs())
             .fold(0.0, f32::max)
+    }
+
+    #[test]
+    fn the_host_lstm_cell_predicts_bit_identically_to_the_tensor_cell() {
+        let bits = |t: Vec<f32>| t.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        let host_of = |d: TensorData| bits(d.try_into_vec::<f32>().unwrap());
+        for edge_heads in [0, 2] {
+            let (m, device) = model(edge_heads, 11);
+            let mut compared = 0;
+            for obs in consecutive_batches(6, 4) {
+                let batch = GstBatch::from_observed(&obs, &device);
+                let a = m.forward(&batch, None);
+                let b = m.forward_inference(&batch).unwrap();
+                let positions = host_of(a.positions.into_data());
+                assert!(positions.iter().any(|&p| p != 0), "the scenes must predict");
+                assert_eq!(positions, host_of(b.positions.into_data()));
+                assert_eq!(host_of(a.sigma.into_data()), host_of(b.sigma.into_data()));
+                assert_eq!(host_of(a.rho.into_data()), host_of(b.rho.into_data()));
+                compared += 1;
+            }
+            assert_eq!(compared, 4);
+        }
+    }
+
+    #[test]
+    fn a_scenes_gates_computed_alone_equal_its_gates_in_the_whole_batch_bit_for_bit() {
+        // What lets predict_next compute only the scenes that do not continue.
+        for edge_heads in [0, 2] {
+            let (m, device) = model(edge_heads, 5);
+            for obs in consecutive_batches(6, 2) {
+                let batch = GstBatch::from_observed(&obs, &device);
+                let g = 4 * m.lstm.dim;
+                let per_scene = batch.humans * g;
+                let picked = [1usize, 3, 4];
+                for t in 0..STEPS {
+                    let whole = m.observed_input_gates(&batch, t).into_data();
+                    let whole = whole.as_slice::<f32>().unwrap();
+                    let alone = m.observed_input_gates_of(&batch, t, &picked).into_data();
+                    let alone = alone.as_slice::<f32>().unwrap();
+                    assert_eq!(alone.len(), picked.len() * per_scene);
+                    for (r, &j) in picked.iter().enumerate() {
+                        let want = &whole[j * per_scene..(j + 1) * per_scene];
+                        let got = &alone[r * per_scene..(r + 1) * per_scene];
+                        assert!(want.iter().any(|&v| v != 0.0));
+                        assert!(
+                            want.iter()
+                                .zip(got)
+                                .all(|(a, b)| a.to_bits() == b.to_bits()),
+                            "edge heads {edge_heads}, step {t}, scene {j}"
+                        );
+                    }
+                }
+            }
+        }
     }
 
     #[test]

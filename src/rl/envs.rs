@@ -72,15 +72,28 @@ pub struct TrainEnvs {
     pub predictor_seconds: f64,
 }
 
+/// The scenario training environment `env` runs: blink for the first `train.blink_envs`.
+pub fn training_scenario(train: &crate::config::TrainConfig, env: usize) -> Scenario {
+    if env < train.blink_envs {
+        Scenario::Blink
+    } else {
+        Scenario::Standard
+    }
+}
+
 impl TrainEnvs {
     /// The environments of `config.train`, observed as `config.policy.kind` observes (its
     /// predictor, and belief trackers for the belief-aided kinds).
     pub fn new(config: &Config) -> Result<Self> {
         let n = config.train.envs;
         let envs = (0..n)
-            .map(|_| Env {
+            .map(|i| Env {
                 world: World::new(&config.sim),
-                lidar: Lidar::new(&config.sensor, Scenario::Standard, &config.blink),
+                lidar: Lidar::new(
+                    &config.sensor,
+                    training_scenario(&config.train, i),
+                    &config.blink,
+                ),
                 scan: Scan::default(),
                 snapshot: EnvSnapshot::default(),
                 report: StepReport {
@@ -427,5 +440,35 @@ mod tests {
                 .all(|s| s.episode == 1 && s.actions.is_empty())
         );
         assert!(out.ended.iter().all(|x| x.steps == 4));
+    }
+
+    #[test]
+    fn blink_envs_go_blind_in_the_blink_phase_while_the_others_keep_seeing() {
+        let mut c = config();
+        c.sensor.fov_deg = 360.0;
+        c.sim.time_limit_s = 10.0;
+        c.train.blink_envs = 1;
+        let mut e = envs(&c);
+        let mut out = StepResult::default();
+        let seen = |e: &TrainEnvs, env: usize| {
+            e.obs.mask[env * e.obs.humans..(env + 1) * e.obs.humans]
+                .iter()
+                .filter(|&&m| m > 0.0)
+                .count()
+        };
+        // [blink] defaults: period 3 s, the last 0.5 s blind; steps of 0.25 s. After step n
+        // the scan is at t = 0.25 n: blind at t = 2.5, 2.75 (n = 10, 11), seeing at t = 2.25.
+        let mut by_step = Vec::new();
+        for _ in 0..11 {
+            e.step(&[0.0; 6], &mut out).unwrap();
+            by_step.push((seen(&e, 0), seen(&e, 1), seen(&e, 2)));
+        }
+        let (blink_before, standard_before, _) = by_step[8];
+        let (blink_blind, standard_blind, other_blind) = by_step[9];
+        assert!(blink_before > 0 && standard_before > 0, "{by_step:?}");
+        assert_eq!(blink_blind, 0, "env 0 runs blink: {by_step:?}");
+        assert!(standard_blind > 0 && other_blind > 0, "{by_step:?}");
+        assert_eq!(training_scenario(&c.train, 0), Scenario::Blink);
+        assert_eq!(training_scenario(&c.train, 1), Scenario::Standard);
     }
 }
