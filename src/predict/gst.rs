@@ -512,6 +512,66 @@ impl HostLstmState {
     }
 }
 
+/// The LSTM state of one [`GstModel::forward_from_gates`] pass, in the form its
+/// [`CellMath`] needs.
+// One value lives on the stack per forward pass, so the variants' size difference (three
+// tensor handles against one and two `Vec`s) costs nothing worth a `Box`.
+#[allow(clippy::large_enum_variant)]
+enum LstmState {
+    Tensors {
+        h: Tensor<3>,
+        c: Tensor<3>,
+        /// [`LstmCell::gate_scale`], built once per pass.
+        scale: Tensor<3>,
+    },
+    Host(HostLstmState),
+}
+
+impl LstmState {
+    fn zeros(math: CellMath, cell: &LstmCell, s: usize, n: usize, device: &Device) -> Self {
+        let d = cell.dim;
+        match math {
+            CellMath::Tensors => LstmState::Tensors {
+                h: Tensor::<3>::zeros([s, n, d], device),
+                c: Tensor::<3>::zeros([s, n, d], device),
+                scale: cell.gate_scale(device),
+            },
+            CellMath::Host => LstmState::Host(HostLstmState::zeros(s, n, d, device)),
+        }
+    }
+
+    /// The hidden state `[S, N, dim]` the output head reads.
+    fn hidden(&self) -> &Tensor<3> {
+        match self {
+            LstmState::Tensors { h, .. } => h,
+            LstmState::Host(host) => &host.h_tensor,
+        }
+    }
+
+    /// One LSTM step from a step's input gates for the active rows (scene·human) only; the
+    /// others keep their state. The two forms of the same mask: `frozen` (true where a row
+    /// keeps its state, `[S, N, dim]`) is built only by the tensor form, `active(row)` read
+    /// only by the host form.
+    fn recur(
+        &mut self,
+        cell: &LstmCell,
+        input_gates: Tensor<3>,
+        frozen: impl FnOnce() -> Tensor<3, Bool>,
+        active: impl Fn(usize) -> bool,
+    ) -> Result<()> {
+        match self {
+            LstmState::Tensors { h, c, scale } => {
+                let (h_new, c_new) = cell.recur(input_gates, scale, h.clone(), c.clone());
+                let frozen = frozen();
+                *h = h_new.mask_where(frozen.clone(), h.clone());
+                *c = c_new.mask_where(frozen, c.clone());
+                Ok(())
+            }
+            LstmState::Host(host) => host.recur(cell, input_gates, active),
+        }
+    }
+}
+
 impl GstModel {
     /// An observed or decoded step's LSTM input gates: embed the displacements, mix among
     /// valid humans (the spatial layer), project.
@@ -524,23 +584,6 @@ impl GstModel {
         let x = self.embed.forward(features);
         let y = self.spatial.forward(x, mask, gumbel);
         self.lstm.input_gates(y)
-    }
-
-    /// The LSTM step from a step's input gates, for the valid humans only (the others keep
-    /// their state).
-    fn recur(
-        &self,
-        input_gates: Tensor<3>,
-        frozen: &Tensor<3, Bool>,
-        scale: &Tensor<3>,
-        state: (Tensor<3>, Tensor<3>),
-    ) -> (Tensor<3>, Tensor<3>) {
-        let (h, c) = state;
-        let (h_new, c_new) = self.lstm.recur(input_gates, scale, h.clone(), c.clone());
-        (
-            h_new.mask_where(frozen.clone(), h),
-            c_new.mask_where(frozen.clone(), c),
-        )
     }
 
     /// Observed step `t`'s network input `[S, N, 4]` and validity `[S, N]`.
@@ -610,23 +653,15 @@ impl GstModel {
         math: CellMath,
     ) -> Result<GstOutput> {
         let (s, n) = (batch.scenes, batch.humans);
-        let device = batch.features.device();
         let d = self.lstm.dim;
-        let scale = self.lstm.gate_scale(&device);
-        let mut state = (
-            Tensor::<3>::zeros([s, n, d], &device),
-            Tensor::<3>::zeros([s, n, d], &device),
-        );
-        let mut host = (math == CellMath::Host).then(|| HostLstmState::zeros(s, n, d, &device));
+        let mut state = LstmState::zeros(math, &self.lstm, s, n, &batch.features.device());
         for (t, g) in gates.into_iter().enumerate() {
-            if let Some(host) = host.as_mut() {
-                host.recur(&self.lstm, g, |row| {
-                    batch.valid_host[row * (OBS_LEN - 1) + t] >= 0.5
-                })?;
-            } else {
-                let (_, valid) = Self::observed_step(batch, t);
-                state = self.recur(g, &frozen(&valid, d), &scale, state);
-            }
+            state.recur(
+                &self.lstm,
+                g,
+                || frozen(&Self::observed_step(batch, t).1, d),
+                |row| batch.valid_host[row * (OBS_LEN - 1) + t] >= 0.5,
+            )?;
         }
         let decode_mask = StepMask::new(&batch.predicted, d);
         let mut mus = Vec::with_capacity(HORIZON);
@@ -635,8 +670,7 @@ impl GstModel {
         let mut previous = batch.last_displacement.clone();
         let mut position = batch.last_position.clone();
         for k in 0..HORIZON {
-            let h = host.as_ref().map_or(&state.0, |host| &host.h_tensor);
-            let out = self.head.forward(h.clone());
+            let out = self.head.forward(state.hidden().clone());
             let mut mu = out.clone().narrow(2, 0, 2) * DISPLACEMENT_UNIT;
             if self.residual {
                 mu = mu + previous;
@@ -655,11 +689,12 @@ impl GstModel {
                     2,
                 );
                 let g = self.input_gates(features, &decode_mask, gumbel.as_mut());
-                if let Some(host) = host.as_mut() {
-                    host.recur(&self.lstm, g, |row| batch.predicted_mask[row])?;
-                } else {
-                    state = self.recur(g, &decode_mask.frozen, &scale, state);
-                }
+                state.recur(
+                    &self.lstm,
+                    g,
+                    || decode_mask.frozen.clone(),
+                    |row| batch.predicted_mask[row],
+                )?;
             }
             mus.push(mu.unsqueeze_dim::<4>(2));
             sigmas.push(sigma.unsqueeze_dim::<4>(2));
