@@ -633,6 +633,12 @@ pub struct TrainConfig {
     /// through them. Validation stays standard.
     #[serde(deserialize_with = "whole_number")]
     pub blink_envs: usize,
+    /// FoV (degrees) of each training environment's sensor, cycled: environment `e` sees
+    /// `env_fovs_deg[e % len]`. **Beyond the SPEC** (empty, the default, gives every
+    /// environment `sensor.fov_deg` as the reference does): a policy trained on the sweep's
+    /// range of FoVs meets the narrow blind spots it is evaluated on. Validation keeps
+    /// `sensor.fov_deg`.
+    pub env_fovs_deg: Vec<f64>,
 }
 
 /// One stage of [`TrainConfig::curriculum`] (a `[[train.curriculum]]` table).
@@ -689,6 +695,7 @@ impl Default for TrainConfig {
             device: ComputeDevice::Cpu,
             curriculum: Vec::new(),
             blink_envs: 0,
+            env_fovs_deg: Vec::new(),
         }
     }
 }
@@ -1289,6 +1296,9 @@ impl Config {
         c.count("train.eval_episodes", t.eval_episodes, 1, 1_000_000);
         c.count("train.threads", t.threads, 0, 1024);
         c.count("train.blink_envs", t.blink_envs, 0, t.envs);
+        for &fov in &t.env_fovs_deg {
+            c.closed("train.env_fovs_deg", fov, 0.0, 360.0);
+        }
         let mut previous_end = 0;
         for stage in &t.curriculum {
             c.count(
@@ -1384,6 +1394,8 @@ mod tests {
         let msg = parse_err("[train]\nenvs = 4\nminibatches = 2\nblink_envs = 5\n");
         assert!(msg.contains("train.blink_envs = 5"), "{msg}");
         assert!(msg.contains("0 ≤ value ≤ 4"), "{msg}");
+        let msg = parse_err("[train]\nenv_fovs_deg = [270.0, 400.0]\n");
+        assert!(msg.contains("train.env_fovs_deg = 400"), "{msg}");
         let msg = parse_err("[train]\ngrad_clip = \"layerwise\"\n");
         assert!(msg.contains("train.grad_clip"), "{msg}");
     }

@@ -81,6 +81,20 @@ pub fn training_scenario(train: &crate::config::TrainConfig, env: usize) -> Scen
     }
 }
 
+/// The sensor of training environment `env`: `sensor` with its FoV replaced by the
+/// environment's entry of `train.env_fovs_deg` (cycled) when that list is not empty.
+pub fn training_sensor(
+    train: &crate::config::TrainConfig,
+    sensor: &crate::config::SensorConfig,
+    env: usize,
+) -> crate::config::SensorConfig {
+    let mut sensor = sensor.clone();
+    if !train.env_fovs_deg.is_empty() {
+        sensor.fov_deg = train.env_fovs_deg[env % train.env_fovs_deg.len()];
+    }
+    sensor
+}
+
 impl TrainEnvs {
     /// The environments of `config.train`, observed as `config.policy.kind` observes (its
     /// predictor, and belief trackers for the belief-aided kinds).
@@ -90,7 +104,7 @@ impl TrainEnvs {
             .map(|i| Env {
                 world: World::new(&config.sim),
                 lidar: Lidar::new(
-                    &config.sensor,
+                    &training_sensor(&config.train, &config.sensor, i),
                     training_scenario(&config.train, i),
                     &config.blink,
                 ),
@@ -470,5 +484,30 @@ mod tests {
         assert!(standard_blind > 0 && other_blind > 0, "{by_step:?}");
         assert_eq!(training_scenario(&c.train, 0), Scenario::Blink);
         assert_eq!(training_scenario(&c.train, 1), Scenario::Standard);
+    }
+
+    #[test]
+    fn env_fovs_give_each_environment_its_own_field_of_view() {
+        let mut c = config();
+        c.sensor.fov_deg = 360.0;
+        // Environment 1 looks through a 1° slit, 0 and 2 all around (the list is cycled).
+        c.train.env_fovs_deg = vec![360.0, 1.0];
+        let mut e = envs(&c);
+        let mut out = StepResult::default();
+        let mut seen = [0usize; 3];
+        for _ in 0..4 {
+            e.step(&[0.0; 6], &mut out).unwrap();
+            for (env, n) in seen.iter_mut().enumerate() {
+                *n += e.obs.mask[env * e.obs.humans..(env + 1) * e.obs.humans]
+                    .iter()
+                    .filter(|&&m| m > 0.0)
+                    .count();
+            }
+        }
+        assert!(seen[0] > seen[1] && seen[2] > seen[1], "{seen:?}");
+        assert_eq!(training_sensor(&c.train, &c.sensor, 2).fov_deg, 360.0);
+        assert_eq!(training_sensor(&c.train, &c.sensor, 3).fov_deg, 1.0);
+        c.train.env_fovs_deg.clear();
+        assert_eq!(training_sensor(&c.train, &c.sensor, 3).fov_deg, 360.0);
     }
 }
