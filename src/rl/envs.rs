@@ -348,6 +348,14 @@ mod tests {
         e
     }
 
+    /// Humans environment `env`'s next observation shows as detected.
+    fn humans_seen(e: &TrainEnvs, env: usize) -> usize {
+        e.obs.mask[env * e.obs.humans..(env + 1) * e.obs.humans]
+            .iter()
+            .filter(|&&m| m > 0.0)
+            .count()
+    }
+
     #[test]
     fn restoring_a_snapshot_rebuilds_the_same_observations() {
         let c = config();
@@ -464,18 +472,12 @@ mod tests {
         c.train.blink_envs = 1;
         let mut e = envs(&c);
         let mut out = StepResult::default();
-        let seen = |e: &TrainEnvs, env: usize| {
-            e.obs.mask[env * e.obs.humans..(env + 1) * e.obs.humans]
-                .iter()
-                .filter(|&&m| m > 0.0)
-                .count()
-        };
         // [blink] defaults: period 3 s, the last 0.5 s blind; steps of 0.25 s. After step n
         // the scan is at t = 0.25 n: blind at t = 2.5, 2.75 (n = 10, 11), seeing at t = 2.25.
         let mut by_step = Vec::new();
         for _ in 0..11 {
             e.step(&[0.0; 6], &mut out).unwrap();
-            by_step.push((seen(&e, 0), seen(&e, 1), seen(&e, 2)));
+            by_step.push((humans_seen(&e, 0), humans_seen(&e, 1), humans_seen(&e, 2)));
         }
         let (blink_before, standard_before, _) = by_step[8];
         let (blink_blind, standard_blind, other_blind) = by_step[9];
@@ -498,10 +500,7 @@ mod tests {
         for _ in 0..4 {
             e.step(&[0.0; 6], &mut out).unwrap();
             for (env, n) in seen.iter_mut().enumerate() {
-                *n += e.obs.mask[env * e.obs.humans..(env + 1) * e.obs.humans]
-                    .iter()
-                    .filter(|&&m| m > 0.0)
-                    .count();
+                *n += humans_seen(&e, env);
             }
         }
         assert!(seen[0] > seen[1] && seen[2] > seen[1], "{seen:?}");
