@@ -105,7 +105,8 @@ pub struct TrainArgs {
     #[arg(long, value_name = "N")]
     pub max_updates: Option<usize>,
     /// Sensor field of view in degrees, 0 to 360 (overrides sensor.fov_deg; e.g. one model
-    /// per FoV of the sweep).
+    /// per FoV of the sweep). With train.env_fovs_deg set, the training environments keep
+    /// that list's FoVs and this sets validation's.
     #[arg(long, value_name = "DEG", allow_negative_numbers = true)]
     pub fov: Option<f64>,
     /// Train in the full crowd from the first step, ignoring `train.curriculum` (e.g. to
