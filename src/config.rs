@@ -616,6 +616,12 @@ pub struct TrainConfig {
     pub eval_every: usize,
     #[serde(deserialize_with = "whole_number")]
     pub eval_episodes: usize,
+    /// Keep the weights of the best validation so far in `<out_dir>/best/` (**beyond the
+    /// SPEC**, false by default): PPO's success rate wanders by several points from one
+    /// validation to the next, so the last update is not the best one the run passed
+    /// through. Selection uses only the validation seeds (disjoint from the test seeds), so a
+    /// test of `best/` stays honest; ties keep the earlier weights. Needs `eval_every > 0`.
+    pub keep_best: bool,
     /// Threads stepping the environments; 0 uses every core.
     #[serde(deserialize_with = "whole_number")]
     pub threads: usize,
@@ -691,6 +697,7 @@ impl Default for TrainConfig {
             checkpoint_every: 50,
             eval_every: 0,
             eval_episodes: 100,
+            keep_best: false,
             threads: 0,
             device: ComputeDevice::Cpu,
             curriculum: Vec::new(),
@@ -1294,6 +1301,14 @@ impl Config {
         c.count("train.total_steps", t.total_steps, 1, usize::MAX);
         c.count("train.checkpoint_every", t.checkpoint_every, 1, usize::MAX);
         c.count("train.eval_episodes", t.eval_episodes, 1, 1_000_000);
+        if t.keep_best && t.eval_every == 0 {
+            c.fail(
+                "train.keep_best",
+                "true".to_string(),
+                "false while train.eval_every = 0 (the best weights are chosen by validation)"
+                    .to_string(),
+            );
+        }
         c.count("train.threads", t.threads, 0, 1024);
         c.count("train.blink_envs", t.blink_envs, 0, t.envs);
         for &fov in &t.env_fovs_deg {
@@ -1396,6 +1411,9 @@ mod tests {
         assert!(msg.contains("0 ≤ value ≤ 4"), "{msg}");
         let msg = parse_err("[train]\nenv_fovs_deg = [270.0, 400.0]\n");
         assert!(msg.contains("train.env_fovs_deg = 400"), "{msg}");
+        let msg = parse_err("[train]\nkeep_best = true\neval_every = 0\n");
+        assert!(msg.contains("train.keep_best = true"), "{msg}");
+        assert!(msg.contains("train.eval_every = 0"), "{msg}");
         let msg = parse_err("[train]\ngrad_clip = \"layerwise\"\n");
         assert!(msg.contains("train.grad_clip"), "{msg}");
     }

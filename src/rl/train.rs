@@ -7,6 +7,9 @@
 //! - `progress.csv` — one row per update (SPEC §7 columns, CleanRL's names);
 //! - `validation.csv` — periodic evaluations on validation seeds (mean action);
 //! - `learning_curve.svg` — both logs drawn, rewritten at every checkpoint;
+//! - `best/` (with `train.keep_best`) — `model.bpk` and `config.toml` of the best validation
+//!   so far, and `validation.toml` saying which update it was and what it scored, so
+//!   `bnbrl eval --checkpoint <out_dir>/best` tests it;
 //! - `checkpoint/` — weights, Adam state and the training state (environment snapshots,
 //!   recurrent states, counters), the observation state (`observer.bin`: histories, last
 //!   predictions, belief trackers) and, with `train.overlap_rollout`, the rollout collected
@@ -155,6 +158,12 @@ pub struct RunPaths {
     pub checkpoint_rollout: PathBuf,
     /// Observation histories, predictions and belief trackers of the environments.
     pub checkpoint_observer: PathBuf,
+    /// The best validation's weights (`train.keep_best`), a folder `bnbrl eval` can load.
+    pub best_dir: PathBuf,
+    pub best_model: PathBuf,
+    pub best_config: PathBuf,
+    /// Which update `best/` holds and its validation figures.
+    pub best_record: PathBuf,
 }
 
 impl RunPaths {
@@ -171,6 +180,10 @@ impl RunPaths {
             checkpoint_state: ck.join("state.bin"),
             checkpoint_rollout: ck.join("rollout_ahead.bin"),
             checkpoint_observer: ck.join("observer.bin"),
+            best_dir: dir.join("best"),
+            best_model: dir.join("best/model.bpk"),
+            best_config: dir.join("best/config.toml"),
+            best_record: dir.join("best/validation.toml"),
         }
     }
 }
@@ -204,6 +217,46 @@ struct ValidationRow {
     collision_rate: f64,
     timeout_rate: f64,
     nav_time_s: Option<f64>,
+}
+
+/// What `best/validation.toml` records about the weights beside it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct BestValidation {
+    pub update: usize,
+    pub global_step: u64,
+    pub success_rate: f64,
+    pub collision_rate: f64,
+    pub timeout_rate: f64,
+}
+
+/// The best validation a resumed run has to beat: the one in `best/` when it was reached at
+/// or before the checkpoint resumed from (a later one belongs to updates being redone).
+fn load_best(paths: &RunPaths, resumed_update: usize) -> Result<Option<BestValidation>> {
+    if !paths.best_record.exists() {
+        return Ok(None);
+    }
+    let text = std::fs::read_to_string(&paths.best_record)
+        .with_context(|| format!("cannot read {}", paths.best_record.display()))?;
+    let best: BestValidation = toml::from_str(&text).with_context(|| {
+        format!(
+            "{} is not a best-validation record (update, global_step, success_rate, \
+             collision_rate, timeout_rate); delete best/ to start the selection afresh",
+            paths.best_record.display()
+        )
+    })?;
+    Ok((best.update <= resumed_update).then_some(best))
+}
+
+/// Writes the weights and config of `best` into `best/`, the record last.
+fn save_best(
+    paths: &RunPaths,
+    config: &Config,
+    model: &ActorCritic,
+    best: &BestValidation,
+) -> Result<()> {
+    crate::files::save_module(model, &paths.best_model)?;
+    crate::files::write_atomic(&paths.best_config, config.to_toml())?;
+    crate::files::write_atomic(&paths.best_record, toml::to_string(best)?)
 }
 
 /// A freshly initialised network for the config's policy.
@@ -436,6 +489,10 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
                     .with_context(|| format!("cannot replace {}", p.display()))?;
             }
         }
+        if paths.best_dir.exists() {
+            std::fs::remove_dir_all(&paths.best_dir)
+                .with_context(|| format!("cannot replace {}", paths.best_dir.display()))?;
+        }
         envs.set_crowd_size(t.crowd_size(0, config.sim.human_count));
         envs.reset_all()?;
         TrainState {
@@ -494,6 +551,11 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
 
     let complexity = ppo::ComplexityTerm::from_config(&config.policy.bayes);
     let steps_at_start = state.global_step;
+    let mut best = if t.keep_best && opts.resume {
+        load_best(&paths, state.update)?
+    } else {
+        None
+    };
     // The rollout the next update trains on when it was collected ahead (overlap_rollout),
     // restored with the checkpoint on resume.
     let mut ahead: Option<Rollout> = if opts.resume {
@@ -696,6 +758,22 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
                 100.0 * v.collision_rate,
                 100.0 * v.timeout_rate
             ));
+            if t.keep_best && best.is_none_or(|b| v.success_rate > b.success_rate) {
+                let record = BestValidation {
+                    update: state.update,
+                    global_step: state.global_step,
+                    success_rate: v.success_rate,
+                    collision_rate: v.collision_rate,
+                    timeout_rate: v.timeout_rate,
+                };
+                save_best(&paths, config, &model, &record)?;
+                best = Some(record);
+                bar.println(format!(
+                    "update {}: best validation so far, weights kept in {}",
+                    state.update,
+                    paths.best_dir.display()
+                ));
+            }
         }
         // The last update's checkpoint is written after the loop.
         if state.update.is_multiple_of(t.checkpoint_every) && state.update < total_updates {
@@ -800,6 +878,77 @@ pub(crate) mod tests {
             max_updates,
             validate: None,
         }
+    }
+
+    /// Trains `config` with a validator that reports the scripted success rates in turn and
+    /// saves the weights it was shown as `seen_<update>.bpk` in `dir`.
+    fn train_with_scripted_validation(
+        config: &Config,
+        resume: bool,
+        max_updates: Option<usize>,
+        rates: &[f64],
+        dir: &Path,
+    ) {
+        let mut calls = 0;
+        let start = if resume {
+            std::fs::read_to_string(config.train.out_dir.join("validation.csv"))
+                .unwrap()
+                .lines()
+                .count()
+                - 1
+        } else {
+            0
+        };
+        let mut validate = |m: &ActorCritic| -> Result<Validation> {
+            let k = start + calls;
+            calls += 1;
+            crate::files::save_module(m, &dir.join(format!("seen_{}.bpk", k + 1)))?;
+            Ok(Validation {
+                success_rate: rates[k],
+                collision_rate: 1.0 - rates[k],
+                timeout_rate: 0.0,
+                nav_time_s: None,
+            })
+        };
+        let o = TrainOptions {
+            progress: false,
+            resume,
+            max_updates,
+            validate: Some(&mut validate),
+        };
+        train(config, o).unwrap();
+    }
+
+    fn best_record(out: &Path) -> BestValidation {
+        toml::from_str(&std::fs::read_to_string(out.join("best/validation.toml")).unwrap()).unwrap()
+    }
+
+    #[test]
+    fn keep_best_holds_the_weights_of_the_best_validation_across_a_resume() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("run");
+        let mut c = tiny_config(&out, PolicyKind::GstHhAttn);
+        (c.train.eval_every, c.train.keep_best) = (1, true);
+        // Validation after updates 1..4: the best (0.6) comes at update 2, before the stop.
+        let rates = [0.2, 0.6, 0.4, 0.5];
+        train_with_scripted_validation(&c, false, Some(3), &rates, dir.path());
+        assert_eq!(best_record(&out).update, 2);
+        train_with_scripted_validation(&c, true, None, &rates, dir.path());
+        let best = best_record(&out);
+        assert_eq!((best.update, best.success_rate), (2, 0.6));
+        let kept = fingerprint(&c, &out.join("best/model.bpk"));
+        assert_eq!(kept, fingerprint(&c, &dir.path().join("seen_2.bpk")));
+        assert_ne!(kept, fingerprint(&c, &out.join("model.bpk")));
+        // best/ is a run folder eval can load: the resolved config sits beside the weights.
+        let saved = Config::load(&out.join("best/config.toml")).unwrap();
+        assert_eq!(saved.policy, c.policy);
+
+        // A later, better validation replaces it; a fresh run starts the selection afresh.
+        let rates = [0.1, 0.3, 0.9, 0.2];
+        train_with_scripted_validation(&c, false, None, &rates, dir.path());
+        assert_eq!(best_record(&out).update, 3);
+        let kept = fingerprint(&c, &out.join("best/model.bpk"));
+        assert_eq!(kept, fingerprint(&c, &dir.path().join("seen_3.bpk")));
     }
 
     #[test]
