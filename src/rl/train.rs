@@ -209,7 +209,9 @@ struct ProgressRow {
     kl_bnn: f64,
 }
 
-#[derive(Debug, Serialize)]
+/// One validation: a row of `validation.csv`, and with `train.keep_best` the record
+/// `best/validation.toml` keeps beside the weights it scored.
+#[derive(Debug, Serialize, Deserialize)]
 struct ValidationRow {
     update: usize,
     global_step: u64,
@@ -219,32 +221,23 @@ struct ValidationRow {
     nav_time_s: Option<f64>,
 }
 
-/// What `best/validation.toml` records about the weights beside it.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct BestValidation {
-    pub update: usize,
-    pub global_step: u64,
-    pub success_rate: f64,
-    pub collision_rate: f64,
-    pub timeout_rate: f64,
-}
-
-/// The best validation a resumed run has to beat: the one in `best/` when it was reached at
-/// or before the checkpoint resumed from (a later one belongs to updates being redone).
-fn load_best(paths: &RunPaths, resumed_update: usize) -> Result<Option<BestValidation>> {
+/// The success rate a resumed run has to beat: that of `best/` when it was reached at or
+/// before the checkpoint resumed from (a later one belongs to updates being redone).
+fn load_best(paths: &RunPaths, resumed_update: usize) -> Result<Option<f64>> {
     if !paths.best_record.exists() {
         return Ok(None);
     }
     let text = std::fs::read_to_string(&paths.best_record)
         .with_context(|| format!("cannot read {}", paths.best_record.display()))?;
-    let best: BestValidation = toml::from_str(&text).with_context(|| {
+    let best: ValidationRow = toml::from_str(&text).with_context(|| {
         format!(
             "{} is not a best-validation record (update, global_step, success_rate, \
-             collision_rate, timeout_rate); delete best/ to start the selection afresh",
+             collision_rate, timeout_rate, optional nav_time_s); delete best/ to start the \
+             selection afresh",
             paths.best_record.display()
         )
     })?;
-    Ok((best.update <= resumed_update).then_some(best))
+    Ok((best.update <= resumed_update).then_some(best.success_rate))
 }
 
 /// Writes the weights and config of `best` into `best/`, the record last.
@@ -252,7 +245,7 @@ fn save_best(
     paths: &RunPaths,
     config: &Config,
     model: &ActorCritic,
-    best: &BestValidation,
+    best: &ValidationRow,
 ) -> Result<()> {
     crate::files::save_module(model, &paths.best_model)?;
     crate::files::write_atomic(&paths.best_config, config.to_toml())?;
@@ -740,17 +733,15 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
             && let Some(validate) = opts.validate.as_deref_mut()
         {
             let v = validate(&for_acting(&model))?;
-            append_row(
-                &paths.validation,
-                &ValidationRow {
-                    update: state.update,
-                    global_step: state.global_step,
-                    success_rate: v.success_rate,
-                    collision_rate: v.collision_rate,
-                    timeout_rate: v.timeout_rate,
-                    nav_time_s: v.nav_time_s,
-                },
-            )?;
+            let row = ValidationRow {
+                update: state.update,
+                global_step: state.global_step,
+                success_rate: v.success_rate,
+                collision_rate: v.collision_rate,
+                timeout_rate: v.timeout_rate,
+                nav_time_s: v.nav_time_s,
+            };
+            append_row(&paths.validation, &row)?;
             bar.println(format!(
                 "update {}: validation SR {:.1} %, CR {:.1} %, TR {:.1} %",
                 state.update,
@@ -758,16 +749,9 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
                 100.0 * v.collision_rate,
                 100.0 * v.timeout_rate
             ));
-            if t.keep_best && best.is_none_or(|b| v.success_rate > b.success_rate) {
-                let record = BestValidation {
-                    update: state.update,
-                    global_step: state.global_step,
-                    success_rate: v.success_rate,
-                    collision_rate: v.collision_rate,
-                    timeout_rate: v.timeout_rate,
-                };
-                save_best(&paths, config, &model, &record)?;
-                best = Some(record);
+            if t.keep_best && best.is_none_or(|b| row.success_rate > b) {
+                save_best(&paths, config, &model, &row)?;
+                best = Some(row.success_rate);
                 bar.println(format!(
                     "update {}: best validation so far, weights kept in {}",
                     state.update,
@@ -919,7 +903,7 @@ pub(crate) mod tests {
         train(config, o).unwrap();
     }
 
-    fn best_record(out: &Path) -> BestValidation {
+    fn best_record(out: &Path) -> ValidationRow {
         toml::from_str(&std::fs::read_to_string(out.join("best/validation.toml")).unwrap()).unwrap()
     }
 
