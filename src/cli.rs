@@ -92,7 +92,8 @@ pub struct TrainArgs {
     /// Output folder (overrides train.out_dir).
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
-    /// Training seed: weights, action noise, training episodes (overrides train.seed).
+    /// Training seed: weights, action noise, training episodes (overrides train.seed; a
+    /// `--resume` must give the seed the run was trained with).
     #[arg(long, value_name = "SEED")]
     pub seed: Option<u64>,
     /// Environment steps of the whole run (overrides train.total_steps).

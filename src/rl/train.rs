@@ -433,6 +433,18 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
             dir.display(),
             paths.config.display()
         );
+        // Each environment's episodes are generated from train.seed and replayed from the
+        // checkpoint's recorded actions, so another seed would regenerate other episodes.
+        anyhow::ensure!(
+            saved.train.seed == t.seed,
+            "--resume: train.seed is {} but {} was trained with seed {} (its environments' \
+             episodes are regenerated from that seed when the checkpoint is replayed); resume \
+             with `--seed {}` or start a new run in another folder",
+            t.seed,
+            dir.display(),
+            saved.train.seed,
+            saved.train.seed
+        );
         let bytes = std::fs::read(&paths.checkpoint_state)
             .with_context(|| format!("cannot read {}", paths.checkpoint_state.display()))?;
         let s = TrainState::decode(&bytes, config.sim.human_count).with_context(|| {
@@ -1125,5 +1137,23 @@ pub(crate) mod tests {
         other.policy.net.gru_dim = Some(16);
         let err = train(&other, opts(true, None)).unwrap_err().to_string();
         assert!(err.contains("differs"), "{err}");
+    }
+
+    #[test]
+    fn resuming_with_another_seed_names_the_seed_the_run_was_trained_with() {
+        let dir = tempfile::tempdir().unwrap();
+        let c = tiny_config(dir.path(), PolicyKind::Dsrnn);
+        train(&c, opts(false, Some(1))).unwrap();
+        let mut other = c.clone();
+        other.train.seed = c.train.seed + 1;
+        let err = format!("{:#}", train(&other, opts(true, None)).unwrap_err());
+        let expected = format!("resume with `--seed {}`", c.train.seed);
+        assert!(err.contains(&expected), "{err}");
+        assert!(
+            err.contains(&format!("train.seed is {}", other.train.seed)),
+            "{err}"
+        );
+        // The same seed still resumes.
+        assert_eq!(train(&c, opts(true, None)).unwrap().updates, 4);
     }
 }
