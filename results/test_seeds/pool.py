@@ -7,7 +7,13 @@ import csv, math, sys
 def wilson(k,n,z=1.959964):
     p=k/n; d=1+z*z/n; c=(p+z*z/(2*n))/d; h=z*math.sqrt(p*(1-p)/n+z*z/(4*n*n))/d
     return 100*(c-h),100*(c+h)
-models={'26m':'results/fovmix270_26m','27m':'results/fovmix270_27m','27m_best':'results/fovmix270_27m/best'}
+# model name in results/test_seeds/ -> the folder with its seed-0 sweep and blink CSVs
+models = {
+    '26m': 'results/fovmix270_26m',
+    '27m': 'results/fovmix270_27m',
+    '27m_best': 'results/fovmix270_27m/best',
+    '28m': 'results/fovmix270_28m',
+}
 out=[]
 for m,d in models.items():
     rows=[]
