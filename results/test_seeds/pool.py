@@ -7,20 +7,24 @@ import csv, math, sys
 def wilson(k,n,z=1.959964):
     p=k/n; d=1+z*z/n; c=(p+z*z/(2*n))/d; h=z*math.sqrt(p*(1-p)/n+z*z/(4*n*n))/d
     return 100*(c-h),100*(c+h)
-# model name in results/test_seeds/ -> the folder with its seed-0 sweep and blink CSVs
+# model name in results/test_seeds/ -> the folder with its seed-0 sweep and blink CSVs, and
+# the policy column of its rows there
 models = {
-    '26m': 'results/fovmix270_26m',
-    '27m': 'results/fovmix270_27m',
-    '27m_best': 'results/fovmix270_27m/best',
-    '28m': 'results/fovmix270_28m',
+    '26m': ('results/fovmix270_26m', 'bnbrl_plus'),
+    '27m': ('results/fovmix270_27m', 'bnbrl_plus'),
+    '27m_best': ('results/fovmix270_27m/best', 'bnbrl_plus'),
+    '28m': ('results/fovmix270_28m', 'bnbrl_plus'),
+    'gst_hh_attn_fovcur_blink_11m': ('results/fov_curriculum_blink_11m', 'gst_hh_attn'),
 }
 out=[]
-for m,d in models.items():
+for m,(d,policy) in models.items():
     rows=[]
     for r in csv.DictReader(open(f'{d}/fov_sweep.csv')):
-        if r['scenario']=='standard' and float(r['fov_deg']) in (270.0,120.0): rows.append(r)
+        if (r['policy'] == policy and r['scenario'] == 'standard'
+                and float(r['fov_deg']) in (270.0, 120.0)):
+            rows.append(r)
     for r in csv.DictReader(open(f'{d}/blink.csv')):
-        if r['scenario']=='blink': rows.append(r)
+        if r['policy']==policy and r['scenario']=='blink': rows.append(r)
     rows+=list(csv.DictReader(open(f'results/test_seeds/{m}.csv')))
     for sc,fov in (('standard',270.0),('blink',270.0),('standard',120.0)):
         sel=[r for r in rows if r['scenario']==sc and float(r['fov_deg'])==fov]

@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Evaluates the strongest BNBRL+ weights (or the model suffixes given, e.g. `run.sh 28m`) on
+# Evaluates the strongest BNBRL+ weights (or the models given: a stage suffix such as 28m, or a
+# folder under models/ such as gst_hh_attn_fovcur_blink_11m) on
 # test seeds 1-4 (500 episodes each, streams disjoint from seed 0's fixed test episodes, from
 # training and from validation) at 270° (standard and blink) and 120°, writing
 # results/test_seeds/<model>.csv; pool.py then pools them with the seed-0 rows of
@@ -11,12 +12,15 @@ models=("$@")
 [ ${#models[@]} -gt 0 ] || models=(26m 27m 27m/best 28m)
 for m in "${models[@]}"; do
   name=${m//\//_}
+  # A BNBRL+ stage suffix (26m, 27m/best, ...) or any folder under models/.
+  dir=models/bnbrl_plus_fovmix270_$m
+  [ -d "$dir" ] || dir=models/$m
   # A rerun rewrites the file (the evaluations are deterministic) instead of appending twice.
   rm -f "results/test_seeds/$name.csv"
   for seed in 1 2 3 4; do
-    "$bin" eval --checkpoint "models/bnbrl_plus_fovmix270_$m" --scenario blink --fov 270 \
+    "$bin" eval --checkpoint "$dir" --scenario blink --fov 270 \
       --seed "$seed" --episodes 500 --csv "results/test_seeds/$name.csv" --append
-    "$bin" eval --checkpoint "models/bnbrl_plus_fovmix270_$m" --fov 120 \
+    "$bin" eval --checkpoint "$dir" --fov 120 \
       --seed "$seed" --episodes 500 --csv "results/test_seeds/$name.csv" --append
   done
 done
