@@ -34,7 +34,6 @@ for m,(d,policy) in models.items():
         n=sum(int(r['episodes']) for r in sel); k=sum(round(float(r['sr_pct'])*int(r['episodes'])/100) for r in sel)
         lo,hi=wilson(k,n)
         per=' / '.join(f"{float(r['sr_pct']):.1f}" for r in sel)
-        seeds=[int(r['seed']) for r in sel]
         print(f"{m:9s} {sc:8s} {fov:.0f} seeds {seeds} per-seed {per} pooled {100*k/n:.1f} [{lo:.1f}, {hi:.1f}] n={n}")
         out.append(dict(model=m,scenario=sc,fov_deg=fov,seeds=' '.join(map(str,seeds)),episodes=n,successes=k,sr_pct=round(100*k/n,2),sr_ci_low_pct=round(lo,2),sr_ci_high_pct=round(hi,2),per_seed_sr_pct=per,min_seed_sr_pct=min(float(r['sr_pct']) for r in sel),max_seed_sr_pct=max(float(r['sr_pct']) for r in sel)))
 with open('results/test_seeds/pooled.csv','w',newline='') as f:
