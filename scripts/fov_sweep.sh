@@ -7,6 +7,9 @@
 #
 #   scripts/fov_sweep.sh [options]
 #     --episodes N        test episodes per evaluation (default 500)
+#     --seeds FIRST-LAST  pool test seeds FIRST..LAST: N episodes of each, one row per policy × FoV
+#                         with the pooled SR and interval and each seed's SR (default: seed 0 only,
+#                         the protocol's 500 test episodes; e.g. --seeds 0-4 for 2,500)
 #     --policies "..."    default: orca dsrnn gst_hh_attn bndnn bnbrl bnbrl_plus
 #     --fovs "..."        default: 270 240 210 180 150 120
 #     --jobs N            evaluations run in parallel (default: number of cores)
@@ -27,6 +30,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 episodes=500
+seeds=""
 out=results/fov_sweep.csv
 policies="orca dsrnn gst_hh_attn bndnn bnbrl bnbrl_plus"
 fovs="270 240 210 180 150 120"
@@ -39,6 +43,9 @@ mode=run
 while [ $# -gt 0 ]; do
   case "$1" in
     --episodes) episodes="$2"; shift 2 ;;
+    --seeds)
+      [[ "$2" =~ ^[0-9]+(-[0-9]+)?$ ]] || { echo "--seeds $2: expected FIRST-LAST, e.g. 0-4" >&2; exit 2; }
+      seeds="$2"; shift 2 ;;
     --out) out="$2"; shift 2 ;;
     --policies) policies="$2"; shift 2 ;;
     --fovs) fovs="$2"; shift 2 ;;
@@ -49,7 +56,7 @@ while [ $# -gt 0 ]; do
     --list) mode=list; shift ;;
     --merge) mode=merge; shift ;;
     --model-suffix) model_suffix="$2"; shift 2 ;;
-    -h|--help) sed -n '2,26p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,/^set -e/{/^#/p}' "$0" | cut -c3-; exit 0 ;;
     *) echo "unknown option: $1 (see --help)" >&2; exit 2 ;;
   esac
 done
@@ -59,6 +66,9 @@ parts="${out%.csv}.parts"
 blink_out="$(dirname "$out")/blink.csv"
 # One evaluation thread per job when jobs share the machine.
 threads=$(( jobs > 1 ? 1 : 0 ))
+# The test episodes of every evaluation: N of seed 0, or N of each pooled seed.
+test_set="--episodes $episodes"
+[ -n "$seeds" ] && test_set="$test_set --seeds $seeds"
 
 learned() { [ "$1" != orca ]; }
 
@@ -81,13 +91,13 @@ job_commands() {
         local train="$bin train --config configs/$policy.toml --fov $fov --out $run --quiet"
         [ -n "$steps" ] && train="$train --steps $steps"
         # Resumes a run that was stopped, so a rescheduled job continues where it left off.
-        echo "if [ -f $run/checkpoint/state.bin ]; then $train --resume; else $train; fi && $bin eval --checkpoint $run --fov $fov --episodes $episodes --threads $threads --quiet --csv $parts/${policy}_fov${fov}.csv"
+        echo "if [ -f $run/checkpoint/state.bin ]; then $train --resume; else $train; fi && $bin eval --checkpoint $run --fov $fov $test_set --threads $threads --quiet --csv $parts/${policy}_fov${fov}.csv"
       else
-        echo "$bin eval $(model "$policy") --fov $fov --episodes $episodes --threads $threads --quiet --csv $parts/${policy}_fov${fov}.csv"
+        echo "$bin eval $(model "$policy") --fov $fov $test_set --threads $threads --quiet --csv $parts/${policy}_fov${fov}.csv"
       fi
     done
     if [ "$blink" = 1 ]; then
-      echo "$bin eval $(model "$policy") --fov 270 --scenario blink --episodes $episodes --threads $threads --quiet --csv $parts/${policy}_blink.csv"
+      echo "$bin eval $(model "$policy") --fov 270 --scenario blink $test_set --threads $threads --quiet --csv $parts/${policy}_blink.csv"
     fi
   done
 }

@@ -144,6 +144,11 @@ pub struct EvalArgs {
     /// Base seed of the test episodes (default 0; test seeds never overlap training seeds).
     #[arg(long, value_name = "SEED")]
     pub seed: Option<u64>,
+    /// Pool several sets of test episodes: `--seeds 0-4` runs --episodes episodes of each of
+    /// test seeds 0 to 4 (2,500 with the default 500) and reports one SR and interval over all
+    /// of them, with each seed's SR beside it (sets eval.seed and eval.seed_count).
+    #[arg(long, value_name = "FIRST-LAST", value_parser = parse_seed_range, conflicts_with = "seed")]
+    pub seeds: Option<(u64, usize)>,
     /// Write one CSV row per (policy, scenario, FoV) here; the resolved config goes beside it.
     #[arg(long, value_name = "PATH")]
     pub csv: Option<PathBuf>,
@@ -163,6 +168,29 @@ pub struct EvalArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+}
+
+/// `FIRST-LAST` (inclusive) or one seed → (first seed, number of seeds).
+fn parse_seed_range(s: &str) -> Result<(u64, usize), String> {
+    let seed = |t: &str| {
+        t.trim()
+            .parse::<u64>()
+            .map_err(|_| format!("`{s}` is not a seed range: expected FIRST-LAST, e.g. 0-4"))
+    };
+    let (first, last) = match s.split_once('-') {
+        Some((a, b)) => (seed(a)?, seed(b)?),
+        None => (seed(s)?, seed(s)?),
+    };
+    if last < first {
+        return Err(format!(
+            "`{s}`: the last seed is below the first; expected FIRST-LAST with FIRST ≤ LAST, e.g. 0-4"
+        ));
+    }
+    usize::try_from(last - first)
+        .ok()
+        .and_then(|n| n.checked_add(1))
+        .map(|count| (first, count))
+        .ok_or_else(|| format!("`{s}`: too many seeds"))
 }
 
 fn parse_eval_weights(s: &str) -> Result<crate::config::EvalWeights, String> {
@@ -311,6 +339,12 @@ pub fn resolve_eval_config(args: &EvalArgs) -> Result<(Config, Option<PathBuf>)>
     if let Some(seed) = args.seed {
         config.eval.seed = seed;
     }
+    if let Some((first, count)) = args.seeds {
+        config.eval.seed = first;
+        config.eval.seed_count = count;
+        flags.push(("eval.seed", "--seeds"));
+        flags.push(("eval.seed_count", "--seeds"));
+    }
     if let Some(threads) = args.threads {
         config.eval.threads = threads;
         flags.push(("eval.threads", "--threads"));
@@ -375,15 +409,15 @@ fn run_train(args: &TrainArgs) -> Result<()> {
         config.train.curriculum.clear();
     }
     validate_with_flags(&config, &args.config.display().to_string(), &flags)?;
-    let mut val_config = config.clone();
-    val_config.eval.episodes = config.train.eval_episodes;
     let base = config.train.seed;
     let mut validate = |model: &crate::policy::net::ActorCritic| {
         let results = eval::learned::evaluate_network(
-            &val_config,
+            &config,
             Scenario::Standard,
             model,
-            &|i| eval::validation_episode_seed(base, i),
+            (config.train.eval_episodes, &|i| {
+                eval::validation_episode_seed(base, i)
+            }),
             false,
             None,
         )?;
@@ -489,9 +523,13 @@ fn run_eval(args: &EvalArgs) -> Result<()> {
             policy,
             s.name(),
             fov,
-            config.eval.seed,
+            eval::seed_label(&config.eval),
             &metrics::summarize(&results),
-        ))
+        )
+        .with_seed_success_rates(&metrics::per_seed_success_pct(
+            &results,
+            config.eval.episodes,
+        )))
     };
     let rows = match scenario {
         Scenario::Standard => vec![run(Scenario::Standard, args.record.as_deref())?],
@@ -510,10 +548,30 @@ fn run_eval(args: &EvalArgs) -> Result<()> {
             config.sim.human_count
         );
     }
+    let episodes = if config.eval.seed_count == 1 {
+        format!(
+            "{} test episode(s) per scenario, seed {}",
+            config.eval.episodes, config.eval.seed
+        )
+    } else {
+        for r in &rows {
+            say!(
+                "SR % per test seed ({}), {} {}°: {}",
+                eval::seed_label(&config.eval),
+                r.scenario,
+                r.fov_deg,
+                r.seed_sr_pct.as_deref().unwrap_or("-")
+            );
+        }
+        format!(
+            "{} test episodes per scenario pooled ({} from each of seeds {})",
+            eval::pooled_episode_count(&config.eval),
+            config.eval.episodes,
+            eval::seed_label(&config.eval)
+        )
+    };
     say!(
-        "{} test episode(s) per scenario, seed {}, {:.2} s on {} thread(s). Paper SR: SPEC §9 (seed Fig. 2 / Table I).",
-        config.eval.episodes,
-        config.eval.seed,
+        "{episodes}, {:.2} s on {} thread(s). Paper SR: SPEC §9 (seed Fig. 2 / Table I).",
         elapsed,
         if config.eval.threads == 0 {
             rayon::current_num_threads()
@@ -534,7 +592,7 @@ fn run_eval(args: &EvalArgs) -> Result<()> {
     if let Some(dir) = &args.record {
         say!(
             "recorded {} episode(s) in {} (draw one with `bnbrl render`)",
-            config.eval.episodes,
+            eval::pooled_episode_count(&config.eval),
             dir.display()
         );
     }
@@ -795,6 +853,27 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("--episodes"), "{err}");
+    }
+
+    #[test]
+    fn seed_ranges_parse_to_the_first_seed_and_the_count() {
+        assert_eq!(parse_seed_range("0-4"), Ok((0, 5)));
+        assert_eq!(parse_seed_range("7"), Ok((7, 1)));
+        assert_eq!(parse_seed_range("3-3"), Ok((3, 1)));
+        for bad in ["4-0", "a-b", "1-", "-1", ""] {
+            let err = parse_seed_range(bad).unwrap_err();
+            assert!(err.contains(&format!("`{bad}`")), "{err}");
+        }
+        let (c, _) =
+            resolve_eval_config(&parse(&["eval", "--policy", "orca", "--seeds", "2-4"])).unwrap();
+        assert_eq!((c.eval.seed, c.eval.seed_count), (2, 3));
+        let err = resolve_eval_config(&parse(&["eval", "--policy", "orca", "--seeds", "0-1000"]))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("--seeds") && err.contains("eval.seed_count"),
+            "{err}"
+        );
     }
 
     #[test]

@@ -759,6 +759,11 @@ pub struct EvalConfig {
     /// Base of the test seeds. Test episodes draw from their own seed stream, disjoint from
     /// training and validation streams (see `sim::seeds`).
     pub seed: u64,
+    /// Number of consecutive test seeds pooled into one evaluation: `episodes` episodes of
+    /// each of seeds `seed`, `seed + 1`, …, `seed + seed_count - 1`, with one success rate and
+    /// interval over all of them (1 = the protocol's single set of test episodes).
+    #[serde(deserialize_with = "whole_number")]
+    pub seed_count: usize,
     pub scenario: Scenario,
     /// Worker threads for parallel episodes; 0 uses every core.
     #[serde(deserialize_with = "whole_number")]
@@ -770,6 +775,7 @@ impl Default for EvalConfig {
         EvalConfig {
             episodes: 500,
             seed: 0,
+            seed_count: 1,
             scenario: Scenario::Standard,
             threads: 0,
         }
@@ -1165,6 +1171,18 @@ impl Config {
         );
         c.closed("policy.orca.memory_s", o.memory_s, 0.0, 1e3);
         c.count("eval.episodes", self.eval.episodes, 1, 10_000_000);
+        c.count("eval.seed_count", self.eval.seed_count, 1, 1_000);
+        let last_offset = self.eval.seed_count.saturating_sub(1) as u64;
+        if self.eval.seed.checked_add(last_offset).is_none() {
+            c.fail(
+                "eval.seed",
+                format!("{}", self.eval.seed),
+                format!(
+                    "a seed that leaves room for eval.seed_count = {} consecutive seeds",
+                    self.eval.seed_count
+                ),
+            );
+        }
         let p = &self.predictor;
         c.count("predictor.parallel_parts", p.parallel_parts, 1, 64);
         c.closed(
@@ -1416,6 +1434,13 @@ mod tests {
         assert!(msg.contains("train.eval_every = 0"), "{msg}");
         let msg = parse_err("[train]\ngrad_clip = \"layerwise\"\n");
         assert!(msg.contains("train.grad_clip"), "{msg}");
+        let msg = parse_err("[eval]\nseed_count = 0\n");
+        assert!(msg.contains("eval.seed_count = 0"), "{msg}");
+        // TOML integers stop at i64::MAX; a seed range past u64::MAX can only be built in code.
+        let mut c = Config::default();
+        c.eval.seed = u64::MAX;
+        c.eval.seed_count = 2;
+        assert_eq!(c.validate().unwrap_err().key, "eval.seed");
     }
 
     #[test]

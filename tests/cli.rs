@@ -195,6 +195,61 @@ fn same_seed_gives_the_same_table_and_another_seed_other_episodes() {
 }
 
 #[test]
+fn pooled_seeds_report_the_union_of_the_single_seed_evaluations() {
+    let dir = tempfile::tempdir().unwrap();
+    let eval = |seeds: &[&str], name: &str| {
+        let path = dir.path().join(name);
+        let mut args = vec!["eval", "--policy", "orca", "--episodes", "10", "--quiet"];
+        args.extend_from_slice(seeds);
+        args.extend_from_slice(&["--csv", path.to_str().unwrap()]);
+        let out = bnbrl(&args);
+        assert!(out.status.success(), "{}", stderr(&out));
+        let mut reader = csv::Reader::from_path(&path).unwrap();
+        let header = reader.headers().unwrap().clone();
+        let row = reader.records().next().unwrap().unwrap();
+        let column = |name: &str| {
+            let i = header.iter().position(|h| h == name).unwrap();
+            row[i].to_string()
+        };
+        (
+            column("episodes"),
+            column("seed"),
+            column("sr_pct").parse::<f64>().unwrap(),
+            column("seed_sr_pct"),
+            column("pl_m"),
+            stdout(&out),
+        )
+    };
+    let five = eval(&["--seed", "5"], "five.csv");
+    let six = eval(&["--seed", "6"], "six.csv");
+    let pooled = eval(&["--seeds", "5-6"], "pooled.csv");
+    assert_ne!(
+        (five.2, &five.4),
+        (six.2, &six.4),
+        "another seed gives other episodes"
+    );
+    assert_eq!((five.0.as_str(), five.1.as_str()), ("10", "5"));
+    assert!(five.3.is_empty(), "one seed has no per-seed column");
+    assert_eq!((pooled.0.as_str(), pooled.1.as_str()), ("20", "5-6"));
+    assert!(
+        (pooled.2 - (five.2 + six.2) / 2.0).abs() < 1e-9,
+        "{pooled:?}"
+    );
+    assert_eq!(pooled.3, format!("{:.1} {:.1}", five.2, six.2));
+    assert!(
+        pooled
+            .5
+            .contains("20 test episodes per scenario pooled (10 from each of seeds 5-6)"),
+        "{}",
+        pooled.5
+    );
+    let out = bnbrl(&["eval", "--policy", "orca", "--seed", "1", "--seeds", "0-4"]);
+    fails_mentioning(&out, &["--seeds", "--seed"]);
+    let out = bnbrl(&["eval", "--policy", "orca", "--seeds", "4-0"]);
+    fails_mentioning(&out, &["4-0", "FIRST-LAST"]);
+}
+
+#[test]
 fn recorded_episode_renders_to_svg() {
     let dir = tempfile::tempdir().unwrap();
     let rec = dir.path().join("rec");

@@ -43,16 +43,15 @@ pub fn evaluation_weight_samples(config: &Config, model: &ActorCritic) -> Vec<We
 
 const EVAL_WEIGHTS_TAG: u64 = 0x6576_616c_7773;
 
-/// Runs episodes `0..config.eval.episodes` whose seeds `seed_of(index)` gives.
+/// Runs episodes `0..episodes` whose seeds `seed_of(index)` gives.
 pub fn evaluate_network(
     config: &Config,
     scenario: Scenario,
     model: &ActorCritic,
-    seed_of: &(dyn Fn(usize) -> u64 + Sync),
+    (episodes, seed_of): (usize, &(dyn Fn(usize) -> u64 + Sync)),
     progress: bool,
     record_dir: Option<&Path>,
 ) -> Result<Vec<EpisodeResult>> {
-    let episodes = config.eval.episodes;
     let slots = episodes.min(LOCKSTEP_ENVS);
     let pool = super::eval_pool(config)?;
     let record = record_dir.is_some();
@@ -176,12 +175,11 @@ mod tests {
             &burn::prelude::Device::flex(),
         )
         .unwrap();
-        c.eval.episodes = 100;
         let results = evaluate_network(
             &c,
             Scenario::Standard,
             &model,
-            &|i| super::super::test_episode_seed(0, i),
+            (100, &|i| super::super::test_episode_seed(0, i)),
             false,
             None,
         )
@@ -226,13 +224,11 @@ mod tests {
             // Two weight samples for the Bayesian kind: fixed for the whole evaluation.
             c.policy.bayes.eval_weights = crate::config::EvalWeights::MonteCarlo(2);
             let run = |episodes: usize| {
-                let mut c = c.clone();
-                c.eval.episodes = episodes;
                 evaluate_network(
                     &c,
                     Scenario::Blink,
                     &model,
-                    &|i| 1000 + i as u64,
+                    (episodes, &|i| 1000 + i as u64),
                     false,
                     None,
                 )
@@ -259,14 +255,13 @@ mod tests {
         let (mut c, model) = tiny_trained(dir.path(), PolicyKind::BnbrlPlus);
         c.sim.human_count = 3;
         c.sensor.fov_deg = 90.0;
-        c.eval.episodes = 8;
         let rec = dir.path().join("rec");
         std::fs::create_dir_all(&rec).unwrap();
         evaluate_network(
             &c,
             Scenario::Blink,
             &model,
-            &|i| 77 + i as u64,
+            (8, &|i| 77 + i as u64),
             false,
             Some(&rec),
         )

@@ -114,6 +114,21 @@ pub fn summarize(results: &[EpisodeResult]) -> Summary {
     }
 }
 
+/// SR (%) of each consecutive block of `episodes_per_seed` results: the per-seed success rates
+/// of a pooled evaluation, whose results come seed by seed.
+pub fn per_seed_success_pct(results: &[EpisodeResult], episodes_per_seed: usize) -> Vec<f64> {
+    results
+        .chunks(episodes_per_seed.max(1))
+        .map(|block| {
+            let ok = block
+                .iter()
+                .filter(|r| r.outcome == Outcome::Success)
+                .count();
+            100.0 * ok as f64 / block.len() as f64
+        })
+        .collect()
+}
+
 /// One row of the evaluation CSV: one (policy, scenario, FoV). The Δ columns are filled for
 /// blink rows (blink minus the same policy's standard run) and empty otherwise.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -121,8 +136,10 @@ pub struct EvalRow {
     pub policy: String,
     pub scenario: String,
     pub fov_deg: f64,
+    /// Episodes over all pooled seeds.
     pub episodes: usize,
-    pub seed: u64,
+    /// The test seeds: `0`, or `0-4` for seeds 0 to 4 pooled (see `eval::seed_label`).
+    pub seed: String,
     pub sr_pct: f64,
     pub sr_ci_low_pct: f64,
     pub sr_ci_high_pct: f64,
@@ -144,23 +161,33 @@ pub struct EvalRow {
     pub cr_unseen_pct: Option<f64>,
     #[serde(default)]
     pub delta_cr_unseen_pct: Option<f64>,
+    /// With pooled test seeds, each seed's SR (%, one decimal), space-separated in seed order,
+    /// so the spread between sets of test episodes is on record; empty for one seed.
+    #[serde(default)]
+    pub seed_sr_pct: Option<String>,
 }
 
 /// The CSV header, kept stable for scripts (checked by a test).
-pub const CSV_HEADER: &str = "policy,scenario,fov_deg,episodes,seed,sr_pct,sr_ci_low_pct,sr_ci_high_pct,cr_pct,tr_pct,nt_s,pl_m,itr_pct,intrusion_min_dist_m,delta_sr_pct,delta_cr_pct,delta_tr_pct,delta_nt_s,delta_pl_m,delta_itr_pct,delta_intrusion_min_dist_m,cr_unseen_pct,delta_cr_unseen_pct";
+pub const CSV_HEADER: &str = "policy,scenario,fov_deg,episodes,seed,sr_pct,sr_ci_low_pct,sr_ci_high_pct,cr_pct,tr_pct,nt_s,pl_m,itr_pct,intrusion_min_dist_m,delta_sr_pct,delta_cr_pct,delta_tr_pct,delta_nt_s,delta_pl_m,delta_itr_pct,delta_intrusion_min_dist_m,cr_unseen_pct,delta_cr_unseen_pct,seed_sr_pct";
 
 fn diff(a: Option<f64>, b: Option<f64>) -> Option<f64> {
     Some(a? - b?)
 }
 
 impl EvalRow {
-    pub fn new(policy: &str, scenario: &str, fov_deg: f64, seed: u64, s: &Summary) -> Self {
+    pub fn new(
+        policy: &str,
+        scenario: &str,
+        fov_deg: f64,
+        seed: impl ToString,
+        s: &Summary,
+    ) -> Self {
         EvalRow {
             policy: policy.to_string(),
             scenario: scenario.to_string(),
             fov_deg,
             episodes: s.episodes,
-            seed,
+            seed: seed.to_string(),
             sr_pct: s.sr_pct,
             sr_ci_low_pct: s.sr_ci_pct.0,
             sr_ci_high_pct: s.sr_ci_pct.1,
@@ -179,7 +206,21 @@ impl EvalRow {
             delta_intrusion_min_dist_m: None,
             cr_unseen_pct: Some(s.cr_unseen_pct),
             delta_cr_unseen_pct: None,
+            seed_sr_pct: None,
         }
+    }
+
+    /// Records each pooled seed's SR (`per_seed_sr_pct`); one seed records nothing, its SR
+    /// being the row's.
+    pub fn with_seed_success_rates(mut self, per_seed_sr_pct: &[f64]) -> Self {
+        self.seed_sr_pct = (per_seed_sr_pct.len() > 1).then(|| {
+            per_seed_sr_pct
+                .iter()
+                .map(|sr| format!("{sr:.1}"))
+                .collect::<Vec<_>>()
+                .join(" ")
+        });
+        self
     }
 
     /// Fills the Δ columns with this row minus `reference` (the standard scenario).
@@ -200,6 +241,40 @@ impl EvalRow {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn per_seed_success_rates_split_pooled_results_seed_by_seed() {
+        let episode = |outcome| EpisodeResult {
+            index: 0,
+            seed: 0,
+            outcome,
+            steps: 10,
+            time_s: 2.5,
+            path_length: 3.0,
+            decision_steps: 10,
+            intrusion_steps: 0,
+            intrusion_min_dist_sum: 0.0,
+            min_gap: 0.2,
+            collided_unseen: false,
+        };
+        let results = [
+            episode(Outcome::Success),
+            episode(Outcome::Collision),
+            episode(Outcome::Success),
+            episode(Outcome::Success),
+        ];
+        let per_seed = per_seed_success_pct(&results, 2);
+        assert_eq!(per_seed, vec![50.0, 100.0]);
+        let row = EvalRow::new("orca", "standard", 270.0, "0-1", &summarize(&results))
+            .with_seed_success_rates(&per_seed);
+        assert_eq!(row.seed_sr_pct.as_deref(), Some("50.0 100.0"));
+        assert_eq!(row.sr_pct, 75.0);
+        let one = row.with_seed_success_rates(&[75.0]);
+        assert_eq!(
+            one.seed_sr_pct, None,
+            "one seed: the row's SR is the seed's"
+        );
+    }
 
     fn episode(
         outcome: Outcome,
@@ -312,8 +387,9 @@ mod tests {
         for (name, value) in header.iter().zip(&fields) {
             assert_eq!(
                 value.is_empty(),
-                name.starts_with("delta_"),
-                "standard rows fill every column but the Δ ones ({name} = {value:?})"
+                name.starts_with("delta_") || *name == "seed_sr_pct",
+                "one seed's standard rows fill every column but the Δ ones and the per-seed \
+                 SRs ({name} = {value:?})"
             );
         }
     }

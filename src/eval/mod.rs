@@ -18,7 +18,7 @@ use anyhow::{Context, Result};
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::config::{Config, Scenario};
+use crate::config::{Config, EvalConfig, Scenario};
 use crate::policy;
 use crate::sim::Outcome;
 use crate::sim::seeds::{SeedPurpose, episode_seed};
@@ -39,6 +39,31 @@ pub struct EvalOptions<'a> {
 /// Seed of test episode `index` for base seed `base`: the same scenario for every policy.
 pub fn test_episode_seed(base: u64, index: usize) -> u64 {
     episode_seed(SeedPurpose::Test, base, index as u64)
+}
+
+/// Test episodes an evaluation runs: `eval.episodes` from each of the `eval.seed_count`
+/// pooled test seeds.
+pub fn pooled_episode_count(eval: &EvalConfig) -> usize {
+    eval.episodes * eval.seed_count
+}
+
+/// Seed of pooled test episode `index`: episode `index % eval.episodes` of test seed
+/// `eval.seed + index / eval.episodes`. The pooled set is the union of the single-seed sets
+/// (with one seed, episode `index` of `eval.seed`), so a pooled figure can be checked against
+/// the per-seed evaluations.
+pub fn pooled_test_episode_seed(eval: &EvalConfig, index: usize) -> u64 {
+    let seed = eval.seed + (index / eval.episodes) as u64;
+    test_episode_seed(seed, index % eval.episodes)
+}
+
+/// The test seeds of an evaluation as its CSV rows and summary name them: `0` for one seed,
+/// `0-4` for seeds 0 to 4 pooled (the form `bnbrl eval --seeds` takes).
+pub fn seed_label(eval: &EvalConfig) -> String {
+    if eval.seed_count == 1 {
+        eval.seed.to_string()
+    } else {
+        format!("{}-{}", eval.seed, eval.seed + eval.seed_count as u64 - 1)
+    }
 }
 
 /// The progress of an evaluation: a bar of episodes done (with the policy, scenario and FoV)
@@ -117,8 +142,9 @@ pub fn validation_episode_seed(base: u64, index: usize) -> u64 {
     episode_seed(SeedPurpose::Validation, base, index as u64)
 }
 
-/// Runs `config.eval.episodes` test episodes of `scenario` with the configured policy on
-/// `config.eval.threads` threads. Results come back in episode order.
+/// Runs the test episodes of `scenario` ([`pooled_episode_count`]: `config.eval.episodes` of
+/// each pooled test seed) with the configured policy on `config.eval.threads` threads. Results
+/// come back in episode order, seed by seed.
 pub fn evaluate(
     config: &Config,
     scenario: Scenario,
@@ -135,12 +161,13 @@ pub fn evaluate(
                 config.policy.kind.name()
             )
         })?;
-        let base = config.eval.seed;
         learned::evaluate_network(
             config,
             scenario,
             model,
-            &|i| test_episode_seed(base, i),
+            (pooled_episode_count(&config.eval), &|i| {
+                pooled_test_episode_seed(&config.eval, i)
+            }),
             opts.progress,
             opts.record_dir,
         )?
@@ -161,10 +188,11 @@ fn evaluate_per_episode(
 ) -> Result<Vec<EpisodeResult>> {
     policy::build(config)?; // fails early, with the reason, for policies built elsewhere
     let pool = eval_pool(config)?;
-    let progress = EpisodeProgress::new(opts.progress, config.eval.episodes, config, scenario);
+    let episodes = pooled_episode_count(&config.eval);
+    let progress = EpisodeProgress::new(opts.progress, episodes, config, scenario);
     let record = opts.record_dir.is_some();
     let results = pool.install(|| {
-        (0..config.eval.episodes)
+        (0..episodes)
             .into_par_iter()
             .map_init(
                 || {
@@ -174,7 +202,7 @@ fn evaluate_per_episode(
                     )
                 },
                 |(runner, policy), index| {
-                    let seed = test_episode_seed(config.eval.seed, index);
+                    let seed = pooled_test_episode_seed(&config.eval, index);
                     let result = runner.run(policy.as_mut(), index, seed);
                     save_recording(opts.record_dir, runner, index)?;
                     progress.episode_done(&result);
@@ -354,6 +382,31 @@ mod tests {
             serial.iter().map(|r| r.index).collect::<Vec<_>>(),
             (0..6).collect::<Vec<_>>()
         );
+    }
+
+    #[test]
+    fn pooled_seeds_run_each_seeds_episodes_in_turn() {
+        let mut base = Config::default();
+        base.eval.episodes = 3;
+        let single = |seed: u64| {
+            let mut c = base.clone();
+            c.eval.seed = seed;
+            evaluate(&c, Scenario::Standard, &EvalOptions::default()).unwrap()
+        };
+        let mut config = base.clone();
+        config.eval.seed = 5;
+        config.eval.seed_count = 2;
+        let pooled = evaluate(&config, Scenario::Standard, &EvalOptions::default()).unwrap();
+        let union: Vec<EpisodeResult> = single(5).into_iter().chain(single(6)).collect();
+        assert_eq!(pooled.len(), 6);
+        for (i, (p, u)) in pooled.iter().zip(&union).enumerate() {
+            assert_eq!(p.index, i, "pooled episodes are numbered across seeds");
+            assert_eq!(EpisodeResult { index: i, ..*u }, *p);
+        }
+        assert_ne!(pooled[0].seed, pooled[3].seed, "seed 6 is not seed 5 again");
+        assert_eq!(seed_label(&config.eval), "5-6");
+        config.eval.seed_count = 1;
+        assert_eq!(seed_label(&config.eval), "5");
     }
 
     #[test]
