@@ -199,12 +199,14 @@ fn parse_eval_weights(s: &str) -> Result<crate::config::EvalWeights, String> {
 
 #[derive(Debug, Args)]
 pub struct PlotArgs {
-    /// FoV sweep CSV (scripts/fov_sweep.sh writes results/fov_sweep.csv).
+    /// FoV sweep CSV (scripts/fov_sweep.sh writes results/fov_sweep.csv); repeat to draw the
+    /// rows of several sweeps in one figure (e.g. two models' own sweeps).
     #[arg(long, value_name = "CSV")]
-    pub sweep: Option<PathBuf>,
-    /// Blink CSV with Δ columns (scripts/fov_sweep.sh --blink writes results/blink.csv).
+    pub sweep: Vec<PathBuf>,
+    /// Blink CSV with Δ columns (scripts/fov_sweep.sh --blink writes results/blink.csv);
+    /// repeatable like --sweep.
     #[arg(long, value_name = "CSV")]
-    pub blink: Option<PathBuf>,
+    pub blink: Vec<PathBuf>,
     /// A training folder written by `bnbrl train`: redraws its learning_curve.svg from its
     /// progress.csv, validation.csv and config.toml (curriculum stages marked).
     #[arg(long, value_name = "DIR")]
@@ -764,7 +766,7 @@ fn run_predictor(action: &PredictorCommand) -> Result<()> {
 
 fn run_plot(args: &PlotArgs) -> Result<()> {
     anyhow::ensure!(
-        args.sweep.is_some() || args.blink.is_some() || args.run.is_some(),
+        !args.sweep.is_empty() || !args.blink.is_empty() || args.run.is_some(),
         "nothing to plot: give --sweep CSV, --blink CSV and/or --run DIR"
     );
     if let Some(dir) = &args.run {
@@ -776,20 +778,20 @@ fn run_plot(args: &PlotArgs) -> Result<()> {
         })?;
         crate::rl::curve::write_run_curve(dir, &config)?;
         say!("wrote {}", dir.join("learning_curve.svg").display());
-        if args.sweep.is_none() && args.blink.is_none() {
+        if args.sweep.is_empty() && args.blink.is_empty() {
             return Ok(());
         }
     }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
-    if let Some(path) = &args.sweep {
+    if !args.sweep.is_empty() {
         let out = args.out.join("fov_sweep.svg");
-        eval::plot::plot_sweep(&eval::plot::read_rows(path)?, &out)?;
+        eval::plot::plot_sweep(&eval::plot::read_row_files(&args.sweep)?, &out)?;
         say!("wrote {}", out.display());
     }
-    if let Some(path) = &args.blink {
+    if !args.blink.is_empty() {
         let out = args.out.join("blink.svg");
-        eval::plot::plot_blink(&eval::plot::read_rows(path)?, &out)?;
+        eval::plot::plot_blink(&eval::plot::read_row_files(&args.blink)?, &out)?;
         say!("wrote {}", out.display());
     }
     Ok(())

@@ -30,6 +30,36 @@ pub fn read_rows(path: &Path) -> Result<Vec<EvalRow>> {
     Ok(rows)
 }
 
+/// Reads the rows of several evaluation CSVs into one figure's rows. A figure draws one point
+/// per (policy, scenario, FoV), so a second row of the same one — two sweeps of the same
+/// policy, or a CSV appended twice — is an error naming both files instead of a zigzag line.
+pub fn read_row_files(paths: &[std::path::PathBuf]) -> Result<Vec<EvalRow>> {
+    let mut rows: Vec<EvalRow> = Vec::new();
+    let mut first_seen: BTreeMap<(String, String, u64), &Path> = BTreeMap::new();
+    for path in paths {
+        for row in read_rows(path)? {
+            let key = (
+                row.policy.clone(),
+                row.scenario.clone(),
+                row.fov_deg.to_bits(),
+            );
+            if let Some(earlier) = first_seen.insert(key, path) {
+                anyhow::bail!(
+                    "{} and {} both hold a `{}` {} row at FoV {}°: a figure draws one point per \
+                     policy, scenario and FoV (plot two models of one policy into separate figures)",
+                    earlier.display(),
+                    path.display(),
+                    row.policy,
+                    row.scenario,
+                    row.fov_deg
+                );
+            }
+            rows.push(row);
+        }
+    }
+    Ok(rows)
+}
+
 /// Policies in the order of the paper's tables, then any others alphabetically.
 fn policy_order(rows: &[&EvalRow]) -> Vec<String> {
     let mut names: Vec<String> = rows.iter().map(|r| r.policy.clone()).collect();
@@ -82,7 +112,7 @@ pub fn plot_sweep(rows: &[EvalRow], out: &Path) -> Result<()> {
         root.fill(&WHITE).map_err(err)?;
         let root = root
             .titled(
-                "FoV sweep: ours (solid) and the paper's SR (dashed)",
+                "FoV sweep: ours (solid; bars: SR's 95 % interval) and the paper's SR (dashed)",
                 ("sans-serif", 20),
             )
             .map_err(err)?;
@@ -100,6 +130,30 @@ pub fn plot_sweep(rows: &[EvalRow], out: &Path) -> Result<()> {
         root.present().map_err(err)?;
     }
     crate::files::write_atomic(out, svg)
+}
+
+/// An I-beam at `x` from the row's SR interval bottom to its top, caps `half_cap` wide (x
+/// units); none for a zero-width interval (nothing to show).
+fn interval_bar(
+    x: f64,
+    half_cap: f64,
+    r: &EvalRow,
+    c: RGBColor,
+) -> Option<PathElement<(f64, f64)>> {
+    let (lo, hi) = (r.sr_ci_low_pct, r.sr_ci_high_pct);
+    (hi > lo).then(|| {
+        PathElement::new(
+            vec![
+                (x - half_cap, lo),
+                (x + half_cap, lo),
+                (x, lo),
+                (x, hi),
+                (x - half_cap, hi),
+                (x + half_cap, hi),
+            ],
+            c.stroke_width(1),
+        )
+    })
 }
 
 fn draw_panel(
@@ -141,6 +195,12 @@ fn draw_panel(
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
         chart.draw_series(pts.iter().map(|&(x, y)| Circle::new((x, y), 3, c.filled())))?;
         if with_paper {
+            // The SR's 95 % Wilson interval of every row: how far apart two lines must be.
+            chart.draw_series(
+                rows.iter()
+                    .filter(|r| &r.policy == p)
+                    .filter_map(|r| interval_bar(r.fov_deg, 1.5, r, c)),
+            )?;
             let paper_pts: Vec<(f64, f64)> = paper::FOVS
                 .iter()
                 .filter_map(|&f| paper::sr_at_fov(p, f).map(|v| (f, v)))
@@ -223,6 +283,7 @@ pub fn plot_blink(rows: &[EvalRow], out: &Path) -> Result<()> {
         let mut standard_bars = Vec::new();
         let mut blink_bars = Vec::new();
         let mut paper_marks = Vec::new();
+        let mut blink_intervals = Vec::new();
         for (i, p) in policies.iter().enumerate() {
             let x = i as f64;
             let (s, b) = bars[p.as_str()];
@@ -236,6 +297,11 @@ pub fn plot_blink(rows: &[EvalRow], out: &Path) -> Result<()> {
                 [(x + 0.52, 0.0), (x + 0.85, b)],
                 with.filled(),
             ));
+            let row = blink
+                .iter()
+                .find(|r| &r.policy == p)
+                .expect("a bar per blink row");
+            blink_intervals.extend(interval_bar(x + 0.685, 0.05, row, BLACK));
             if let Some(pb) = paper::blink(p) {
                 paper_marks.push(TriangleMarker::new((x + 0.68, pb.sr_pct), 6, red.filled()));
             }
@@ -250,6 +316,7 @@ pub fn plot_blink(rows: &[EvalRow], out: &Path) -> Result<()> {
             .map_err(err)?
             .label("blink")
             .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 14, y + 5)], with.filled()));
+        chart.draw_series(blink_intervals).map_err(err)?;
         chart
             .draw_series(paper_marks)
             .map_err(err)?
@@ -306,6 +373,68 @@ bnbrl_plus,blink,270.0,500,0,75.0,71.0,79.0,20.0,5.0,14.8,20.4,5.0,0.4,-5.0,5.0,
             .collect();
         let e = plot_sweep(&only_blink, &out).unwrap_err().to_string();
         assert!(e.contains("standard"), "{e}");
+    }
+
+    #[test]
+    fn every_row_with_an_interval_draws_its_interval_bar() {
+        let dir = tempfile::tempdir().unwrap();
+        let body = "\
+orca,standard,270.0,500,0,64.0,60.0,68.0,30.0,6.0,14.0,16.0,8.0,0.4,,,,,,,,10.0,,
+orca,standard,120.0,500,0,40.0,36.0,44.0,50.0,10.0,15.0,17.0,9.0,0.4,,,,,,,,20.0,,
+orca,blink,270.0,500,0,60.0,56.0,64.0,34.0,6.0,14.0,16.0,8.0,0.4,-4.0,4.0,0.0,0.0,0.0,0.0,0.0,12.0,2.0,
+";
+        let mut rows = read_rows(&csv(dir.path(), body)).unwrap();
+        let polylines = |rows: &[EvalRow], blink: bool| {
+            let out = dir.path().join("fig.svg");
+            if blink {
+                plot_blink(rows, &out).unwrap();
+            } else {
+                plot_sweep(rows, &out).unwrap();
+            }
+            std::fs::read_to_string(&out)
+                .unwrap()
+                .matches("<polyline")
+                .count()
+        };
+        let (sweep, blink) = (polylines(&rows, false), polylines(&rows, true));
+        // Zero-width intervals draw no bar: one polyline fewer per row.
+        for r in &mut rows {
+            r.sr_ci_low_pct = r.sr_pct;
+            r.sr_ci_high_pct = r.sr_pct;
+        }
+        assert_eq!(polylines(&rows, false) + 2, sweep, "two standard rows");
+        assert_eq!(polylines(&rows, true) + 1, blink, "one blink row");
+    }
+
+    #[test]
+    fn several_csvs_draw_together_unless_a_point_repeats() {
+        let dir = tempfile::tempdir().unwrap();
+        let write = |name: &str, policy: &str| {
+            let p = dir.path().join(name);
+            std::fs::write(
+                &p,
+                format!(
+                    "{CSV_HEADER}\n{policy},standard,270.0,500,0,64.0,60.0,68.0,30.0,6.0,14.0,16.0,8.0,0.4,,,,,,,,10.0,,\n"
+                ),
+            )
+            .unwrap();
+            p
+        };
+        let (a, b, c) = (
+            write("a.csv", "orca"),
+            write("b.csv", "bnbrl_plus"),
+            write("c.csv", "orca"),
+        );
+        let rows = read_row_files(&[a.clone(), b]).unwrap();
+        assert_eq!(
+            rows.iter().map(|r| r.policy.as_str()).collect::<Vec<_>>(),
+            ["orca", "bnbrl_plus"]
+        );
+        let e = read_row_files(&[a, c]).unwrap_err().to_string();
+        assert!(
+            e.contains("a.csv") && e.contains("c.csv") && e.contains("`orca` standard"),
+            "{e}"
+        );
     }
 
     #[test]
