@@ -1,26 +1,43 @@
 #!/usr/bin/env bash
-# Evaluates the strongest BNBRL+ weights (or the models given: a stage suffix such as 28m, or a
-# folder under models/ such as gst_hh_attn_fovcur_blink_11m) on
-# test seeds 1-4 (500 episodes each, streams disjoint from seed 0's fixed test episodes, from
-# training and from validation) at 270° (standard and blink) and 120°, writing
-# results/test_seeds/<model>.csv; pool.py then pools them with the seed-0 rows of
-# results/fovmix270_*/. Run from the repository root after `cargo build --release`
-# (≈ 25-75 s per 500-episode evaluation on 2 cores; 12 per model).
+# Evaluates the strongest BNBRL+ weights and the best baseline on 2,500 test episodes: 500 of
+# each of test seeds 0-4 pooled (`bnbrl eval --seeds 0-4`; seed 0 is the protocol's fixed test
+# set, seeds 1-4 four more draws from the same distribution, disjoint from each other, from
+# training and from validation). Writes results/test_seeds/<name>/fov_sweep.csv and blink.csv
+# (eval CSV rows: pooled SR and interval, each seed's SR in seed_sr_pct) through
+# scripts/fov_sweep.sh. Run from the repository root:
+#
+#   results/test_seeds/run.sh [NAME...]   # default: every model below, in this order
+#
+# 26m and gst_hh_attn_fovcur_blink_11m at every FoV of the sweep, the other weights at 270°
+# and 120° only (the figures the targets are judged on); blink at 270° for all. Then draws the
+# 26m and GST+HH Attn rows into results/test_seeds/figures/ (fov_sweep.svg, blink.svg).
 set -euo pipefail
-bin=target/release/bnbrl
-models=("$@")
-[ ${#models[@]} -gt 0 ] || models=(26m 27m 27m/best 28m)
-for m in "${models[@]}"; do
-  name=${m//\//_}
-  # A BNBRL+ stage suffix (26m, 27m/best, ...) or any folder under models/.
-  dir=models/bnbrl_plus_fovmix270_$m
-  [ -d "$dir" ] || dir=models/$m
-  # A rerun rewrites the file (the evaluations are deterministic) instead of appending twice.
-  rm -f "results/test_seeds/$name.csv"
-  for seed in 1 2 3 4; do
-    "$bin" eval --checkpoint "$dir" --scenario blink --fov 270 \
-      --seed "$seed" --episodes 500 --csv "results/test_seeds/$name.csv" --append
-    "$bin" eval --checkpoint "$dir" --fov 120 \
-      --seed "$seed" --episodes 500 --csv "results/test_seeds/$name.csv" --append
-  done
+cd "$(dirname "$0")/../.."
+# name -> policy, model folder suffix (models/<policy><suffix>), FoVs
+spec() {
+  case "$1" in
+    26m) echo "bnbrl_plus _fovmix270_26m 270 240 210 180 150 120" ;;
+    gst_hh_attn_fovcur_blink_11m) echo "gst_hh_attn _fovcur_blink_11m 270 240 210 180 150 120" ;;
+    27m) echo "bnbrl_plus _fovmix270_27m 270 120" ;;
+    27m_best) echo "bnbrl_plus _fovmix270_27m/best 270 120" ;;
+    28m) echo "bnbrl_plus _fovmix270_28m 270 120" ;;
+    *) echo "unknown model $1; known: 26m gst_hh_attn_fovcur_blink_11m 27m 27m_best 28m" >&2; exit 2 ;;
+  esac
+}
+names=("$@")
+[ ${#names[@]} -gt 0 ] || names=(26m gst_hh_attn_fovcur_blink_11m 27m 27m_best 28m)
+for name in "${names[@]}"; do spec "$name" > /dev/null; done
+for name in "${names[@]}"; do
+  read -r policy suffix fovs <<< "$(spec "$name")"
+  scripts/fov_sweep.sh --policies "$policy" --model-suffix "$suffix" --fovs "$fovs" \
+    --seeds 0-4 --blink --out "results/test_seeds/$name/fov_sweep.csv"
 done
+# The figure of the every-FoV pair: pooled SR with its interval against FoV, beside the paper's.
+if [ -f results/test_seeds/26m/blink.csv ] && [ -f results/test_seeds/gst_hh_attn_fovcur_blink_11m/blink.csv ]; then
+  target/release/bnbrl plot \
+    --sweep results/test_seeds/26m/fov_sweep.csv \
+    --sweep results/test_seeds/gst_hh_attn_fovcur_blink_11m/fov_sweep.csv \
+    --blink results/test_seeds/26m/blink.csv \
+    --blink results/test_seeds/gst_hh_attn_fovcur_blink_11m/blink.csv \
+    --out results/test_seeds/figures
+fi
