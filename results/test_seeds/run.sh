@@ -8,36 +8,38 @@
 #
 #   results/test_seeds/run.sh [NAME...]   # default: every model below, in this order
 #
-# 26m and gst_hh_attn_fovcur_blink_11m at every FoV of the sweep, the other weights at 270°
+# 26m, gst_hh_attn_fovcur_blink_11m and orca at every FoV of the sweep, the other weights at 270°
 # and 120° only (the figures the targets are judged on); blink at 270° for all. Then draws the
-# 26m and GST+HH Attn rows into results/test_seeds/figures/ (fov_sweep.svg, blink.svg).
+# 26m, GST+HH Attn and ORCA rows into results/test_seeds/figures/ (fov_sweep.svg, blink.svg).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-# name -> policy, model folder suffix (models/<policy><suffix>), FoVs
+# name -> policy, model folder suffix (models/<policy><suffix>; - for ORCA, which has none), FoVs
 spec() {
   case "$1" in
+    orca) echo "orca - 270 240 210 180 150 120" ;;
     26m) echo "bnbrl_plus _fovmix270_26m 270 240 210 180 150 120" ;;
     gst_hh_attn_fovcur_blink_11m) echo "gst_hh_attn _fovcur_blink_11m 270 240 210 180 150 120" ;;
     27m) echo "bnbrl_plus _fovmix270_27m 270 120" ;;
     27m_best) echo "bnbrl_plus _fovmix270_27m/best 270 120" ;;
     28m) echo "bnbrl_plus _fovmix270_28m 270 120" ;;
-    *) echo "unknown model $1; known: 26m gst_hh_attn_fovcur_blink_11m 27m 27m_best 28m" >&2; exit 2 ;;
+    *) echo "unknown model $1; known: 26m gst_hh_attn_fovcur_blink_11m orca 27m 27m_best 28m" >&2; exit 2 ;;
   esac
 }
 names=("$@")
-[ ${#names[@]} -gt 0 ] || names=(26m gst_hh_attn_fovcur_blink_11m 27m 27m_best 28m)
+[ ${#names[@]} -gt 0 ] || names=(26m gst_hh_attn_fovcur_blink_11m orca 27m 27m_best 28m)
 for name in "${names[@]}"; do spec "$name" > /dev/null; done
 for name in "${names[@]}"; do
   read -r policy suffix fovs <<< "$(spec "$name")"
-  scripts/fov_sweep.sh --policies "$policy" --model-suffix "$suffix" --fovs "$fovs" \
+  model=()
+  [ "$suffix" = - ] || model=(--model-suffix "$suffix")
+  scripts/fov_sweep.sh --policies "$policy" "${model[@]}" --fovs "$fovs" \
     --seeds 0-4 --blink --out "results/test_seeds/$name/fov_sweep.csv"
 done
-# The figure of the every-FoV pair: pooled SR with its interval against FoV, beside the paper's.
-if [ -f results/test_seeds/26m/blink.csv ] && [ -f results/test_seeds/gst_hh_attn_fovcur_blink_11m/blink.csv ]; then
-  target/release/bnbrl plot \
-    --sweep results/test_seeds/26m/fov_sweep.csv \
-    --sweep results/test_seeds/gst_hh_attn_fovcur_blink_11m/fov_sweep.csv \
-    --blink results/test_seeds/26m/blink.csv \
-    --blink results/test_seeds/gst_hh_attn_fovcur_blink_11m/blink.csv \
-    --out results/test_seeds/figures
-fi
+# The figure of the models pooled at every FoV: SR with its interval against FoV, beside the paper's.
+figure=(26m gst_hh_attn_fovcur_blink_11m orca)
+plot=()
+for name in "${figure[@]}"; do
+  [ -f "results/test_seeds/$name/blink.csv" ] || continue
+  plot+=(--sweep "results/test_seeds/$name/fov_sweep.csv" --blink "results/test_seeds/$name/blink.csv")
+done
+[ ${#plot[@]} -eq 0 ] || target/release/bnbrl plot "${plot[@]}" --out results/test_seeds/figures
