@@ -32,6 +32,9 @@ pub enum Command {
     Render(RenderArgs),
     /// Draw the FoV sweep (SR, NT, PL, ITR against FoV) and the blink comparison as SVGs.
     Plot(PlotArgs),
+    /// Compare two evaluations of the same test episodes episode by episode: the SR difference
+    /// with its paired 95 % interval and McNemar's exact test.
+    Compare(CompareArgs),
     /// Trajectory predictor: collect windows, train GST, evaluate against constant velocity.
     Predictor {
         #[command(subcommand)]
@@ -155,6 +158,10 @@ pub struct EvalArgs {
     /// Append to the CSV instead of replacing it (its header must match).
     #[arg(long, requires = "csv")]
     pub append: bool,
+    /// Write each episode's outcome (seed, success/collision/timeout, time, path, ITR) into
+    /// DIR/<policy>_<scenario>_fov<F>.csv, for `bnbrl compare`.
+    #[arg(long, value_name = "DIR")]
+    pub outcomes: Option<PathBuf>,
     /// Write every episode's trajectory (robot, humans, detections) as CSV into this folder.
     #[arg(long, value_name = "DIR")]
     pub record: Option<PathBuf>,
@@ -217,6 +224,19 @@ pub struct PlotArgs {
 }
 
 #[derive(Debug, Args)]
+pub struct CompareArgs {
+    /// Outcome file of evaluation A (`eval --outcomes DIR` writes them; `eval --record DIR`'s
+    /// episodes.csv works too).
+    pub a: PathBuf,
+    /// Outcome file of evaluation B, of the same test episodes (same --episodes and --seed or
+    /// --seeds).
+    pub b: PathBuf,
+    /// Append one row (files, counts, SRs, difference and interval, p-value) to this CSV.
+    #[arg(long, value_name = "PATH")]
+    pub csv: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
 pub struct RenderArgs {
     /// An episode CSV written by `eval --record DIR` (DIR/episode_0000.csv, …).
     pub episode: PathBuf,
@@ -247,6 +267,7 @@ pub fn run() -> Result<()> {
         Command::Eval(args) => run_eval(&args),
         Command::Render(args) => run_render(&args),
         Command::Plot(args) => run_plot(&args),
+        Command::Compare(args) => run_compare(&args),
         Command::Predictor { action } => run_predictor(&action),
     }
 }
@@ -521,6 +542,12 @@ fn run_eval(args: &EvalArgs) -> Result<()> {
                 network: network.as_ref(),
             },
         )?;
+        if let Some(dir) = &args.outcomes {
+            let path = dir.join(format!("{policy}_{}_fov{fov}.csv", s.name()));
+            std::fs::create_dir_all(dir)
+                .with_context(|| format!("cannot create {}", dir.display()))?;
+            eval::write_episode_index(&path, &results)?;
+        }
         Ok(metrics::EvalRow::new(
             policy,
             s.name(),
@@ -793,6 +820,28 @@ fn run_plot(args: &PlotArgs) -> Result<()> {
         let out = args.out.join("blink.svg");
         eval::plot::plot_blink(&eval::plot::read_row_files(&args.blink)?, &out)?;
         say!("wrote {}", out.display());
+    }
+    Ok(())
+}
+
+fn run_compare(args: &CompareArgs) -> Result<()> {
+    use eval::compare::{PairedComparison, format_comparison, read_outcomes};
+    let (a, b) = (args.a.display().to_string(), args.b.display().to_string());
+    let comparison = PairedComparison::new(
+        (&a, &read_outcomes(&args.a)?),
+        (&b, &read_outcomes(&args.b)?),
+    )
+    .with_context(|| format!("comparing {a} with {b}"))?;
+    say!("{}", format_comparison(&comparison));
+    if let Some(path) = &args.csv {
+        eval::write_csv_rows(
+            path,
+            &[comparison],
+            true,
+            eval::compare::CSV_HEADER,
+            "comparison",
+        )?;
+        say!("appended to {}", path.display());
     }
     Ok(())
 }

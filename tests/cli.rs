@@ -250,6 +250,64 @@ fn pooled_seeds_report_the_union_of_the_single_seed_evaluations() {
 }
 
 #[test]
+fn compare_pairs_two_evaluations_of_the_same_episodes() {
+    let dir = tempfile::tempdir().unwrap();
+    let outcomes = dir.path().join("outcomes");
+    for (fov, episodes) in [("270", "12"), ("120", "12"), ("150", "5")] {
+        let out = bnbrl(&[
+            "eval",
+            "--policy",
+            "orca",
+            "--fov",
+            fov,
+            "--episodes",
+            episodes,
+            "--quiet",
+            "--outcomes",
+            outcomes.to_str().unwrap(),
+        ]);
+        assert!(out.status.success(), "{}", stderr(&out));
+    }
+    let file = |fov: &str| outcomes.join(format!("orca_standard_fov{fov}.csv"));
+    let successes = |fov: &str| {
+        csv_rows(&file(fov))
+            .iter()
+            .filter(|r| &r[2] == "success")
+            .count()
+    };
+    let (wide, narrow) = (successes("270"), successes("120"));
+    let table = dir.path().join("pairs.csv");
+    let out = bnbrl(&[
+        "compare",
+        file("270").to_str().unwrap(),
+        file("120").to_str().unwrap(),
+        "--csv",
+        table.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = stdout(&out);
+    assert!(
+        text.contains("paired comparison on 12 shared test episodes"),
+        "{text}"
+    );
+    let diff = 100.0 * (wide as f64 - narrow as f64) / 12.0;
+    assert!(
+        text.contains(&format!("SR A − B: {diff:+.1} points")),
+        "{text}"
+    );
+    let rows = csv_rows(&table);
+    assert_eq!(rows.len(), 1);
+    assert_eq!(rows[0][2].parse::<usize>().unwrap(), 12);
+    // Different test episodes are refused, naming the counts.
+    let out = bnbrl(&[
+        "compare",
+        file("270").to_str().unwrap(),
+        file("150").to_str().unwrap(),
+    ]);
+    fails_mentioning(&out, &["A has 12, B 5, 5 shared", "--seeds"]);
+}
+
+#[test]
 fn recorded_episode_renders_to_svg() {
     let dir = tempfile::tempdir().unwrap();
     let rec = dir.path().join("rec");

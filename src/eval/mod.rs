@@ -1,6 +1,7 @@
 //! Evaluation (SPEC §8): the fixed test episodes run in parallel, their metrics, the summary
 //! table, the CSV rows, trajectory recordings and their rendering.
 
+pub mod compare;
 pub mod intrusion;
 pub mod learned;
 pub mod metrics;
@@ -227,8 +228,10 @@ struct EpisodeIndexRow {
     min_gap_m: f64,
 }
 
-/// One line per episode beside the recordings: which episode ended how.
-fn write_episode_index(path: &Path, results: &[EpisodeResult]) -> Result<()> {
+/// One line per episode (index, seed, outcome, steps, time, path length, ITR, smallest gap):
+/// beside the recordings, and the outcome files of `eval --outcomes` that `bnbrl compare`
+/// pairs episode by episode.
+pub fn write_episode_index(path: &Path, results: &[EpisodeResult]) -> Result<()> {
     let mut w = csv::Writer::from_path(path)
         .with_context(|| format!("cannot create {}", path.display()))?;
     for r in results {
@@ -330,6 +333,19 @@ pub fn format_table(rows: &[EvalRow]) -> String {
 /// Writes rows to `path`; with `append`, adds them to an existing file after checking that its
 /// header is this version's.
 pub fn write_rows(path: &Path, rows: &[EvalRow], append: bool) -> Result<()> {
+    write_csv_rows(path, rows, append, metrics::CSV_HEADER, "evaluation")
+}
+
+/// Writes `rows` to the CSV at `path` (creating its folder), or appends them when `append` and
+/// the file has content, after checking that its header is `header` (the `what` CSV of this
+/// version), so an old or foreign file is never extended into one no reader accepts.
+pub(crate) fn write_csv_rows<T: Serialize>(
+    path: &Path,
+    rows: &[T],
+    append: bool,
+    header: &str,
+    what: &str,
+) -> Result<()> {
     crate::files::ensure_parent_dir(path)?;
     let existing = append
         && path.exists()
@@ -339,12 +355,11 @@ pub fn write_rows(path: &Path, rows: &[EvalRow], append: bool) -> Result<()> {
     if existing {
         let text = std::fs::read_to_string(path)
             .with_context(|| format!("cannot read {}", path.display()))?;
-        let header = text.lines().next().unwrap_or("");
+        let found = text.lines().next().unwrap_or("");
         anyhow::ensure!(
-            header == metrics::CSV_HEADER,
-            "cannot append to {}: its header is not the evaluation header of this version\n  found:    {header}\n  expected: {}",
+            found == header,
+            "cannot append to {}: its header is not the {what} header of this version\n  found:    {found}\n  expected: {header}",
             path.display(),
-            metrics::CSV_HEADER
         );
     }
     let file = std::fs::OpenOptions::new()
