@@ -167,7 +167,7 @@ fn blink_evaluation_adds_delta_columns_against_standard() {
 }
 
 #[test]
-fn same_seed_gives_the_same_table_and_another_seed_other_episodes() {
+fn same_seed_gives_the_same_table_on_any_thread_count() {
     let a = bnbrl(&[
         "eval",
         "--policy",

@@ -161,7 +161,7 @@ pub fn format_comparison(c: &PairedComparison) -> String {
          A  SR {sa:5.1} %  {a}\n\
          B  SR {sb:5.1} %  {b}\n\
          both reached the goal {both}, only A {oa}, only B {ob}, neither {ne}\n\
-         SR A − B: {d:+.1} points [95 % CI {lo:+.1}, {hi:+.1}] (paired); McNemar exact p = {p:.3}",
+         SR A − B: {d:+.1} points [95 % CI {lo:+.1}, {hi:+.1}] (paired); McNemar exact p = {p}",
         n = c.episodes,
         a = c.a,
         b = c.b,
@@ -174,8 +174,18 @@ pub fn format_comparison(c: &PairedComparison) -> String {
         d = c.diff_pct,
         lo = c.diff_ci_low_pct,
         hi = c.diff_ci_high_pct,
-        p = c.mcnemar_p,
+        p = format_p(c.mcnemar_p),
     )
+}
+
+/// A p-value to three decimals, or in scientific notation below 0.001 (a bare 0.000 would read
+/// as impossible).
+fn format_p(p: f64) -> String {
+    if p < 1e-3 {
+        format!("{p:.1e}")
+    } else {
+        format!("{p:.3}")
+    }
 }
 
 #[cfg(test)]
@@ -204,6 +214,13 @@ mod tests {
         let p = mcnemar_exact_p(400, 300);
         assert!(p > 0.0 && p < 1e-3, "{p}");
         assert!(mcnemar_exact_p(350, 340) > 0.5);
+    }
+
+    #[test]
+    fn small_p_values_are_written_in_scientific_notation() {
+        assert_eq!(format_p(0.244), "0.244");
+        assert_eq!(format_p(1.0), "1.000");
+        assert_eq!(format_p(0.000_012_3), "1.2e-5");
     }
 
     #[test]
