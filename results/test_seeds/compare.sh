@@ -1,0 +1,42 @@
+#!/usr/bin/env bash
+# Paired comparisons on the 2,500 pooled test episodes (seeds 0-4): evaluates the strongest
+# BNBRL+ weights and the best baseline with per-episode outcomes (`bnbrl eval --outcomes`,
+# into results/test_seeds/outcomes/<name>/), then pairs them episode by episode with
+# `bnbrl compare` (SR difference with its paired 95 % interval, exact McNemar p), one row each
+# in results/test_seeds/comparisons.csv. Run from the repository root after `cargo build
+# --release` (8 evaluations, two at a time; ≈ 15 min on 2 cores); `--pairs-only` skips the
+# evaluations and pairs the outcome files already there.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+bin=target/release/bnbrl
+out=results/test_seeds/outcomes
+eval_job() { # name, model folder, extra eval arguments
+  echo "$bin eval --checkpoint models/$2 ${*:3} --seeds 0-4 --threads 1 --quiet --outcomes $out/$1"
+}
+if [ "${1:-}" != --pairs-only ]; then {
+  eval_job 26m bnbrl_plus_fovmix270_26m --fov 270 --scenario blink
+  eval_job 26m bnbrl_plus_fovmix270_26m --fov 120
+  eval_job 28m bnbrl_plus_fovmix270_28m --fov 270
+  eval_job 28m bnbrl_plus_fovmix270_28m --fov 120
+  eval_job 27m_best bnbrl_plus_fovmix270_27m/best --fov 270
+  eval_job 27m_best bnbrl_plus_fovmix270_27m/best --fov 120
+  eval_job gst_hh_attn_fovcur_blink_11m gst_hh_attn_fovcur_blink_11m --fov 270 --scenario blink
+  eval_job gst_hh_attn_fovcur_blink_11m gst_hh_attn_fovcur_blink_11m --fov 120
+} | xargs -P 2 -I{} bash -c '{}' > /dev/null; fi
+table=results/test_seeds/comparisons.csv
+rm -f "$table"
+pair() { "$bin" compare "$out/$1" "$out/$2" --csv "$table"; echo; }
+b=bnbrl_plus
+g=gst_hh_attn
+# The belief-aided model against the best baseline, at 270°, in blink and at 120°.
+pair 26m/${b}_standard_fov270.csv gst_hh_attn_fovcur_blink_11m/${g}_standard_fov270.csv
+pair 26m/${b}_blink_fov270.csv gst_hh_attn_fovcur_blink_11m/${g}_blink_fov270.csv
+pair 26m/${b}_standard_fov120.csv gst_hh_attn_fovcur_blink_11m/${g}_standard_fov120.csv
+# What blink costs each (standard against blink on the same episodes).
+pair 26m/${b}_standard_fov270.csv 26m/${b}_blink_fov270.csv
+pair gst_hh_attn_fovcur_blink_11m/${g}_standard_fov270.csv gst_hh_attn_fovcur_blink_11m/${g}_blink_fov270.csv
+# The recommended weights against their neighbours.
+pair 26m/${b}_standard_fov270.csv 27m_best/${b}_standard_fov270.csv
+pair 26m/${b}_standard_fov120.csv 27m_best/${b}_standard_fov120.csv
+pair 26m/${b}_standard_fov270.csv 28m/${b}_standard_fov270.csv
+pair 26m/${b}_standard_fov120.csv 28m/${b}_standard_fov120.csv
