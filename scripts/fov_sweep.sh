@@ -10,6 +10,9 @@
 #     --seeds FIRST-LAST  pool test seeds FIRST..LAST: N episodes of each, one row per policy × FoV
 #                         with the pooled SR and interval and each seed's SR (default: seed 0 only,
 #                         the protocol's 500 test episodes; e.g. --seeds 0-4 for 2,500)
+#     --outcomes          also write every evaluation's per-episode outcomes under <out>.outcomes/
+#                         (<policy>_standard_fov<F>.csv; the blink jobs' in <out>.outcomes/blink/),
+#                         to pair any two with `bnbrl compare A B`
 #     --policies "..."    default: orca dsrnn gst_hh_attn bndnn bnbrl bnbrl_plus
 #     --fovs "..."        default: 270 240 210 180 150 120
 #     --jobs N            evaluations run in parallel (default: number of cores)
@@ -31,6 +34,7 @@ cd "$(dirname "$0")/.."
 
 episodes=500
 seeds=""
+outcomes=0
 out=results/fov_sweep.csv
 policies="orca dsrnn gst_hh_attn bndnn bnbrl bnbrl_plus"
 fovs="270 240 210 180 150 120"
@@ -46,6 +50,7 @@ while [ $# -gt 0 ]; do
     --seeds)
       [[ "$2" =~ ^[0-9]+(-[0-9]+)?$ ]] || { echo "--seeds $2: expected FIRST-LAST, e.g. 0-4" >&2; exit 2; }
       seeds="$2"; shift 2 ;;
+    --outcomes) outcomes=1; shift ;;
     --out) out="$2"; shift 2 ;;
     --policies) policies="$2"; shift 2 ;;
     --fovs) fovs="$2"; shift 2 ;;
@@ -69,6 +74,14 @@ threads=$(( jobs > 1 ? 1 : 0 ))
 # The test episodes of every evaluation: N of seed 0, or N of each pooled seed.
 test_set="--episodes $episodes"
 [ -n "$seeds" ] && test_set="$test_set --seeds $seeds"
+# Per-episode outcomes: the blink jobs (which also run the standard scenario at 270°) write
+# into their own folder, so no two jobs write the same file.
+standard_outcomes=""
+blink_outcomes=""
+if [ "$outcomes" = 1 ]; then
+  standard_outcomes=" --outcomes ${out%.csv}.outcomes"
+  blink_outcomes=" --outcomes ${out%.csv}.outcomes/blink"
+fi
 
 learned() { [ "$1" != orca ]; }
 
@@ -91,13 +104,13 @@ job_commands() {
         local train="$bin train --config configs/$policy.toml --fov $fov --out $run --quiet"
         [ -n "$steps" ] && train="$train --steps $steps"
         # Resumes a run that was stopped, so a rescheduled job continues where it left off.
-        echo "if [ -f $run/checkpoint/state.bin ]; then $train --resume; else $train; fi && $bin eval --checkpoint $run --fov $fov $test_set --threads $threads --quiet --csv $parts/${policy}_fov${fov}.csv"
+        echo "if [ -f $run/checkpoint/state.bin ]; then $train --resume; else $train; fi && $bin eval --checkpoint $run --fov $fov $test_set$standard_outcomes --threads $threads --quiet --csv $parts/${policy}_fov${fov}.csv"
       else
-        echo "$bin eval $(model "$policy") --fov $fov $test_set --threads $threads --quiet --csv $parts/${policy}_fov${fov}.csv"
+        echo "$bin eval $(model "$policy") --fov $fov $test_set$standard_outcomes --threads $threads --quiet --csv $parts/${policy}_fov${fov}.csv"
       fi
     done
     if [ "$blink" = 1 ]; then
-      echo "$bin eval $(model "$policy") --fov 270 --scenario blink $test_set --threads $threads --quiet --csv $parts/${policy}_blink.csv"
+      echo "$bin eval $(model "$policy") --fov 270 --scenario blink $test_set$blink_outcomes --threads $threads --quiet --csv $parts/${policy}_blink.csv"
     fi
   done
 }

@@ -269,6 +269,10 @@ fn compare_pairs_two_evaluations_of_the_same_episodes() {
         assert!(out.status.success(), "{}", stderr(&out));
     }
     let file = |fov: &str| outcomes.join(format!("orca_standard_fov{fov}.csv"));
+    assert!(
+        !outcomes.join("orca_standard_fov270.tmp").exists(),
+        "written through a temp file that is renamed"
+    );
     let successes = |fov: &str| {
         csv_rows(&file(fov))
             .iter()

@@ -232,8 +232,7 @@ struct EpisodeIndexRow {
 /// beside the recordings, and the outcome files of `eval --outcomes` that `bnbrl compare`
 /// pairs episode by episode.
 pub fn write_episode_index(path: &Path, results: &[EpisodeResult]) -> Result<()> {
-    let mut w = csv::Writer::from_path(path)
-        .with_context(|| format!("cannot create {}", path.display()))?;
+    let mut w = csv::Writer::from_writer(Vec::new());
     for r in results {
         w.serialize(EpisodeIndexRow {
             episode: r.index,
@@ -246,8 +245,11 @@ pub fn write_episode_index(path: &Path, results: &[EpisodeResult]) -> Result<()>
             min_gap_m: r.min_gap,
         })?;
     }
-    w.flush()?;
-    Ok(())
+    let bytes = w
+        .into_inner()
+        .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?;
+    // Temp file + rename: an interrupted evaluation leaves no half outcome file to compare.
+    crate::files::write_atomic(path, bytes)
 }
 
 fn opt(v: Option<f64>, digits: usize) -> String {
