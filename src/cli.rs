@@ -543,9 +543,7 @@ fn run_eval(args: &EvalArgs) -> Result<()> {
             },
         )?;
         if let Some(dir) = &args.outcomes {
-            let path = dir.join(format!("{policy}_{}_fov{fov}.csv", s.name()));
-            std::fs::create_dir_all(dir)
-                .with_context(|| format!("cannot create {}", dir.display()))?;
+            let path = dir.join(row_file_name(policy, s, fov, "csv"));
             eval::write_episode_index(&path, &results)?;
         }
         Ok(metrics::EvalRow::new(
@@ -639,7 +637,13 @@ fn config_path_beside(csv: &Path, policy: &str, scenario: Scenario, fov: f64) ->
         .parent()
         .unwrap_or(Path::new(""))
         .join(format!("{stem}.configs"));
-    dir.join(format!("{policy}_{}_fov{fov}.toml", scenario.name()))
+    dir.join(row_file_name(policy, scenario, fov, "toml"))
+}
+
+/// `<policy>_<scenario>_fov<deg>.<ext>`: the name of a file belonging to one evaluation row
+/// (its resolved config, its per-episode outcomes).
+fn row_file_name(policy: &str, scenario: Scenario, fov: f64, ext: &str) -> String {
+    format!("{policy}_{}_fov{fov}.{ext}", scenario.name())
 }
 
 fn save_config(config: &Config, path: &Path) -> Result<()> {

@@ -13,6 +13,7 @@ use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
 
 use super::metrics::Z_95;
+use crate::sim::Outcome;
 
 /// The per-episode columns `compare` needs from an outcome file (`eval --outcomes DIR`, or the
 /// `episodes.csv` of `eval --record DIR`); other columns are ignored.
@@ -35,15 +36,15 @@ pub fn read_outcomes(path: &Path) -> Result<BTreeMap<u64, bool>> {
                 path.display()
             )
         })?;
-        let success = match row.outcome.as_str() {
-            "success" => true,
-            "collision" | "timeout" => false,
-            other => anyhow::bail!(
-                "{}: outcome `{other}` of episode seed {} is not success, collision or timeout",
+        let Some(outcome) = Outcome::ALL.into_iter().find(|o| o.name() == row.outcome) else {
+            anyhow::bail!(
+                "{}: outcome `{}` of episode seed {} is not success, collision or timeout",
                 path.display(),
+                row.outcome,
                 row.seed
-            ),
+            );
         };
+        let success = outcome == Outcome::Success;
         anyhow::ensure!(
             outcomes.insert(row.seed, success).is_none(),
             "{}: episode seed {} appears twice",

@@ -235,11 +235,11 @@ pub fn plot_blink(rows: &[EvalRow], out: &Path) -> Result<()> {
     let blink: Vec<&EvalRow> = rows.iter().filter(|r| r.scenario == "blink").collect();
     anyhow::ensure!(!blink.is_empty(), "the blink CSV has no blink rows");
     let policies = policy_order(&blink);
-    // (standard SR, blink SR) per policy: standard = blink − Δ.
-    let mut bars: BTreeMap<&str, (f64, f64)> = BTreeMap::new();
+    // (standard SR, blink row) per policy: standard = blink − Δ.
+    let mut bars: BTreeMap<&str, (f64, &EvalRow)> = BTreeMap::new();
     for r in &blink {
         let standard = r.delta_sr_pct.map_or(f64::NAN, |d| r.sr_pct - d);
-        bars.insert(r.policy.as_str(), (standard, r.sr_pct));
+        bars.insert(r.policy.as_str(), (standard, r));
     }
     let mut svg = String::new();
     {
@@ -286,7 +286,8 @@ pub fn plot_blink(rows: &[EvalRow], out: &Path) -> Result<()> {
         let mut blink_intervals = Vec::new();
         for (i, p) in policies.iter().enumerate() {
             let x = i as f64;
-            let (s, b) = bars[p.as_str()];
+            let (s, row) = bars[p.as_str()];
+            let b = row.sr_pct;
             if s.is_finite() {
                 standard_bars.push(Rectangle::new(
                     [(x + 0.15, 0.0), (x + 0.48, s)],
@@ -297,10 +298,6 @@ pub fn plot_blink(rows: &[EvalRow], out: &Path) -> Result<()> {
                 [(x + 0.52, 0.0), (x + 0.85, b)],
                 with.filled(),
             ));
-            let row = blink
-                .iter()
-                .find(|r| &r.policy == p)
-                .expect("a bar per blink row");
             blink_intervals.extend(interval_bar(x + 0.685, 0.05, row, BLACK));
             if let Some(pb) = paper::blink(p) {
                 paper_marks.push(TriangleMarker::new((x + 0.68, pb.sr_pct), 6, red.filled()));

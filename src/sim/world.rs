@@ -63,6 +63,8 @@ pub enum Outcome {
 }
 
 impl Outcome {
+    pub const ALL: [Outcome; 3] = [Outcome::Success, Outcome::Collision, Outcome::Timeout];
+
     pub fn name(self) -> &'static str {
         match self {
             Outcome::Success => "success",
