@@ -117,6 +117,12 @@ pub struct TrainArgs {
     /// measure throughput at sim.human_count humans).
     #[arg(long)]
     pub no_curriculum: bool,
+    /// Override one key of the config file, e.g. `--set train.blink_envs=0 --set
+    /// train.env_fovs_deg=[]` (repeatable; VALUE is TOML, or a string when it is not). The
+    /// flags above win over a --set of the same key; the resolved config saved with the run
+    /// records the result.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<crate::config::KeyOverride>,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -411,8 +417,10 @@ fn checkpoint_config(dir: &Path) -> Result<Config> {
     Ok(config)
 }
 
-fn run_train(args: &TrainArgs) -> Result<()> {
-    let mut config = Config::load(&args.config)?;
+/// Loads the training config with its `--set` overrides, applies the other flags and
+/// validates the result once; a violation names the flag that set the value.
+pub fn resolve_train_config(args: &TrainArgs) -> Result<Config> {
+    let mut config = Config::load_with_overrides(&args.config, &args.set)?;
     let mut flags: Vec<(&str, &str)> = Vec::new();
     if let Some(out) = &args.out {
         config.train.out_dir = out.clone();
@@ -431,7 +439,20 @@ fn run_train(args: &TrainArgs) -> Result<()> {
     if args.no_curriculum {
         config.train.curriculum.clear();
     }
+    // After the dedicated flags, so that a range error names them first when both set a key.
+    let set_flags: Vec<(String, String)> =
+        args.set.iter().map(|o| (o.key.clone(), o.flag())).collect();
+    flags.extend(
+        set_flags
+            .iter()
+            .map(|(key, flag)| (key.as_str(), flag.as_str())),
+    );
     validate_with_flags(&config, &args.config.display().to_string(), &flags)?;
+    Ok(config)
+}
+
+fn run_train(args: &TrainArgs) -> Result<()> {
+    let config = resolve_train_config(args)?;
     let base = config.train.seed;
     let mut validate = |model: &crate::policy::net::ActorCritic| {
         let results = eval::learned::evaluate_network(
@@ -908,6 +929,56 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("--episodes"), "{err}");
+    }
+
+    fn parse_train(args: &[&str]) -> TrainArgs {
+        let cli = Cli::try_parse_from(
+            ["bnbrl", "train", "--config"]
+                .into_iter()
+                .chain(args.iter().copied()),
+        )
+        .unwrap();
+        match cli.command {
+            Command::Train(a) => a,
+            _ => panic!("expected train"),
+        }
+    }
+
+    #[test]
+    fn train_set_flags_override_the_file_and_range_errors_name_them() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("t.toml");
+        std::fs::write(&path, "[train]\nblink_envs = 10\nlr = 3e-4\n").unwrap();
+        let file = path.to_str().unwrap();
+        let c = resolve_train_config(&parse_train(&[
+            file,
+            "--set",
+            "train.blink_envs=0",
+            "--set",
+            "sensor.fov_deg=150",
+            "--fov",
+            "120",
+        ]))
+        .unwrap();
+        // --fov wins over a --set of the same key.
+        assert_eq!((c.train.blink_envs, c.sensor.fov_deg), (0, 120.0));
+        assert_eq!(c.train.lr, 3e-4);
+        let err = resolve_train_config(&parse_train(&[file, "--set", "train.lr=-1"]))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("command-line flag --set train.lr=-1") && err.contains("train.lr"),
+            "{err}"
+        );
+        // A key the file sets out of range is still the file's fault.
+        std::fs::write(&path, "[train]\nlr = -1.0\n").unwrap();
+        let err = resolve_train_config(&parse_train(&[file, "--set", "train.blink_envs=0"]))
+            .unwrap_err()
+            .to_string();
+        assert!(err.starts_with(file), "{err}");
+        assert!(
+            Cli::try_parse_from(["bnbrl", "train", "--config", file, "--set", "train.lr"]).is_err()
+        );
     }
 
     #[test]

@@ -942,14 +942,90 @@ fn whole_number<'de, D: serde::Deserializer<'de>>(d: D) -> Result<usize, D::Erro
     })
 }
 
+/// One `--set KEY=VALUE` flag: a dotted key of the config file (`train.blink_envs`) and the
+/// value to give it. VALUE is read as a TOML value (`0`, `3e-4`, `true`, `[120.0, 150.0]`,
+/// `"text"`); anything that is not one is taken as a string, so `--set
+/// policy.bayes.eval_weights=mc:4` needs no quotes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct KeyOverride {
+    pub key: String,
+    pub value: toml::Value,
+}
+
+impl std::str::FromStr for KeyOverride {
+    type Err = String;
+
+    fn from_str(flag: &str) -> Result<KeyOverride, String> {
+        let (key, value) = flag
+            .split_once('=')
+            .ok_or_else(|| format!("`{flag}`: expected KEY=VALUE, e.g. train.blink_envs=0"))?;
+        let key = key.trim();
+        let valid_segment =
+            |s: &str| !s.is_empty() && s.chars().all(|c| c.is_ascii_alphanumeric() || c == '_');
+        if !key.split('.').all(valid_segment) {
+            return Err(format!(
+                "`{flag}`: `{key}` is not a config key; expected dotted names such as \
+                 train.blink_envs or sensor.fov_deg"
+            ));
+        }
+        let value = value.trim();
+        let value = format!("v = {value}")
+            .parse::<toml::Table>()
+            .ok()
+            .and_then(|mut t| t.remove("v"))
+            .unwrap_or_else(|| toml::Value::String(value.to_string()));
+        Ok(KeyOverride {
+            key: key.to_string(),
+            value,
+        })
+    }
+}
+
+impl KeyOverride {
+    /// The flag as the user would write it, for error messages.
+    pub fn flag(&self) -> String {
+        format!("--set {}={}", self.key, self.value)
+    }
+
+    /// Writes the value into `document`, creating the tables on its path that the file omits.
+    fn apply(&self, document: &mut toml::Table) -> Result<(), String> {
+        let mut segments: Vec<&str> = self.key.split('.').collect();
+        let leaf = segments.pop().expect("a key has at least one segment");
+        let mut table = document;
+        let mut path = String::new();
+        for segment in segments {
+            if !path.is_empty() {
+                path.push('.');
+            }
+            path.push_str(segment);
+            let entry = table
+                .entry(segment.to_string())
+                .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+            table = match entry {
+                toml::Value::Table(t) => t,
+                other => {
+                    return Err(format!(
+                        "`{path}` is a {}, not a table, so it has no key `{leaf}`",
+                        other.type_str()
+                    ));
+                }
+            };
+        }
+        table.insert(leaf.to_string(), self.value.clone());
+        Ok(())
+    }
+}
+
 /// Why a configuration could not be used. Every variant names the file (or the CLI flag) and
 /// the key, so the user can fix it without reading code.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
-    #[error("cannot read config file {path}: {source}")]
+    // `reason`, not `source`: thiserror would make a `source` field the error's cause as well,
+    // and the cause chain would print the reason twice.
+    #[error("cannot read config file {path}: {reason}")]
     Read {
         path: PathBuf,
-        source: std::io::Error,
+        reason: std::io::Error,
     },
     #[error("{origin}: invalid key `{key}`: {message}")]
     Parse {
@@ -1053,30 +1129,87 @@ impl Config {
     /// Reads, parses and validates a TOML file. Unknown keys, wrong types and out-of-range
     /// values are errors naming the file and the key.
     pub fn load(path: &Path) -> Result<Config, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+        let config = Config::load_with_overrides(path, &[])?;
+        config
+            .validate()
+            .map_err(|v| v.with_origin(path.display().to_string()))?;
+        Ok(config)
+    }
+
+    /// [`Config::load`] with `--set KEY=VALUE` overrides written into the file's TOML before it
+    /// is parsed, so an overridden key meets the same checks as one in the file (an unknown key,
+    /// a wrong type and a table where a value belongs are errors naming the key). Range
+    /// violations are left to the caller, which knows which values came from flags.
+    pub fn load_with_overrides(
+        path: &Path,
+        overrides: &[KeyOverride],
+    ) -> Result<Config, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|reason| ConfigError::Read {
             path: path.to_path_buf(),
-            source,
+            reason,
         })?;
         let origin = path.display().to_string();
-        let config = Config::parse(&text, &origin)?;
-        config.validate().map_err(|v| v.with_origin(origin))?;
-        Ok(config)
+        if overrides.is_empty() {
+            return Config::parse(&text, &origin);
+        }
+        let mut document: toml::Table =
+            text.parse()
+                .map_err(|e: toml::de::Error| ConfigError::Parse {
+                    origin: origin.clone(),
+                    key: "<document>".into(),
+                    message: e.to_string().trim_end().to_string(),
+                })?;
+        for o in overrides {
+            o.apply(&mut document)
+                .map_err(|message| ConfigError::Parse {
+                    origin: format!("command-line flag {}", o.flag()),
+                    key: o.key.clone(),
+                    message,
+                })?;
+        }
+        let text = toml::to_string(&document).expect("a TOML table always serialises");
+        Config::deserialize_toml(&text).map_err(|(key, mut error)| {
+            match overrides.iter().find(|o| o.key == key) {
+                // The flag's fault: the message alone, without a snippet of a document the
+                // user never wrote.
+                Some(o) => ConfigError::Parse {
+                    origin: format!("command-line flag {}", o.flag()),
+                    key,
+                    message: error.message().to_string(),
+                },
+                None => {
+                    let flags: Vec<String> = overrides.iter().map(KeyOverride::flag).collect();
+                    error.set_input(Some(&text));
+                    ConfigError::Parse {
+                        origin: format!("{origin} with {}", flags.join(" ")),
+                        key,
+                        message: error.to_string().trim_end().to_string(),
+                    }
+                }
+            }
+        })
     }
 
     /// Parses TOML text without range checks; `origin` names the source in errors.
     pub fn parse(text: &str, origin: &str) -> Result<Config, ConfigError> {
-        let parse_error = |key: String, message: String| ConfigError::Parse {
-            origin: origin.to_string(),
-            key,
-            message,
-        };
-        let deserializer = toml::Deserializer::parse(text)
-            .map_err(|e| parse_error("<document>".into(), e.to_string()))?;
+        Config::deserialize_toml(text).map_err(|(key, mut error)| {
+            error.set_input(Some(text));
+            ConfigError::Parse {
+                origin: origin.to_string(),
+                key,
+                message: error.to_string().trim_end().to_string(),
+            }
+        })
+    }
+
+    /// Deserializes TOML text; an error comes with the dotted key it concerns (`<document>`
+    /// for a syntax error).
+    fn deserialize_toml(text: &str) -> Result<Config, (String, toml::de::Error)> {
+        let deserializer =
+            toml::Deserializer::parse(text).map_err(|e| ("<document>".to_string(), e))?;
         serde_path_to_error::deserialize(deserializer).map_err(|e| {
             let key = e.path().to_string();
-            let mut inner = e.into_inner();
-            inner.set_input(Some(text));
-            parse_error(key, inner.to_string().trim_end().to_string())
+            (key, e.into_inner())
         })
     }
 
@@ -1385,6 +1518,82 @@ mod tests {
     fn shipped_default_config_equals_built_in_defaults() {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/default.toml");
         assert_eq!(Config::load(&path).unwrap(), Config::default());
+    }
+
+    fn write_temp_config(name: &str, text: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("bnbrl_config_{}_{name}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("config.toml");
+        std::fs::write(&path, text).unwrap();
+        path
+    }
+
+    fn set(flag: &str) -> KeyOverride {
+        flag.parse().unwrap()
+    }
+
+    #[test]
+    fn missing_file_is_named_with_its_reason_once() {
+        let path = std::env::temp_dir().join("bnbrl_no_such_config.toml");
+        let err = Config::load(&path).unwrap_err();
+        // How main prints it: the error with its cause chain.
+        let printed = format!("{:#}", anyhow::Error::from(err));
+        assert!(printed.contains("bnbrl_no_such_config.toml"), "{printed}");
+        assert_eq!(printed.matches("os error").count(), 1, "{printed}");
+    }
+
+    #[test]
+    fn set_overrides_replace_file_values_and_fill_omitted_tables() {
+        let path = write_temp_config(
+            "set_ok",
+            "[sensor]\nfov_deg = 270.0\n[train]\nblink_envs = 10\nenv_fovs_deg = [270.0, 120.0]\n",
+        );
+        let c = Config::load_with_overrides(
+            &path,
+            &[
+                set("train.blink_envs=0"),
+                set("train.env_fovs_deg=[]"),
+                set("sensor.fov_deg = 120"),
+                set("policy.bayes.eval_weights=mc:4"),
+                set("sim.human_count=5"),
+            ],
+        )
+        .unwrap();
+        assert_eq!(c.train.blink_envs, 0);
+        assert!(c.train.env_fovs_deg.is_empty());
+        assert_eq!(c.sensor.fov_deg, 120.0);
+        assert_eq!(c.policy.bayes.eval_weights, EvalWeights::MonteCarlo(4));
+        assert_eq!(c.sim.human_count, 5);
+        // Everything not overridden is the file's (or the default).
+        assert_eq!(c.train.lr, Config::default().train.lr);
+        assert_eq!(
+            Config::load_with_overrides(&path, &[]).unwrap(),
+            Config::load(&path).unwrap()
+        );
+    }
+
+    #[test]
+    fn set_overrides_with_unknown_keys_or_wrong_types_name_the_flag() {
+        let path = write_temp_config("set_bad", "[train]\nlr = 3e-4\n");
+        let err = |flag: &str| {
+            Config::load_with_overrides(&path, &[set(flag)])
+                .unwrap_err()
+                .to_string()
+        };
+        let unknown = err("train.blnk_envs=0");
+        assert!(unknown.contains("--set train.blnk_envs=0"), "{unknown}");
+        assert!(unknown.contains("unknown field `blnk_envs`"), "{unknown}");
+        let wrong_type = err("train.blink_envs=many");
+        assert!(wrong_type.contains("train.blink_envs"), "{wrong_type}");
+        let not_a_table = err("train.lr.max=1");
+        assert!(
+            not_a_table.contains("`train.lr` is a float, not a table"),
+            "{not_a_table}"
+        );
+        for bad in ["train.lr", "=3", "train..lr=1", "train lr=1"] {
+            let e = bad.parse::<KeyOverride>().unwrap_err();
+            assert!(e.contains(bad), "{e}");
+        }
     }
 
     #[test]

@@ -775,7 +775,7 @@ fn plot_run_redraws_a_training_folders_learning_curve_with_its_curriculum() {
 }
 
 #[test]
-fn no_curriculum_trains_the_full_crowd_and_saves_the_config_without_stages() {
+fn no_curriculum_or_set_trains_the_full_crowd_and_saves_the_config_without_stages() {
     let dir = tempfile::tempdir().unwrap();
     let config = tiny_train_config(dir.path(), "dsrnn");
     let mut text = std::fs::read_to_string(&config).unwrap();
@@ -783,7 +783,11 @@ fn no_curriculum_trains_the_full_crowd_and_saves_the_config_without_stages() {
     std::fs::write(&config, text).unwrap();
     let saved =
         |run: &str| std::fs::read_to_string(dir.path().join(run).join("config.toml")).unwrap();
-    for (run, flag) in [("staged", None), ("full", Some("--no-curriculum"))] {
+    for (run, flag) in [
+        ("staged", None),
+        ("full", Some("--no-curriculum")),
+        ("set", Some("--set=train.curriculum=[]")),
+    ] {
         let out_dir = dir.path().join(run);
         let mut args = vec![
             "train",
@@ -805,4 +809,6 @@ fn no_curriculum_trains_the_full_crowd_and_saves_the_config_without_stages() {
         "{}",
         saved("full")
     );
+    // `--set` gives the same run as the dedicated flag.
+    assert_eq!(saved("set").replace("/set", "/full"), saved("full"));
 }
