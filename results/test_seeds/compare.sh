@@ -4,7 +4,7 @@
 # into results/test_seeds/outcomes/<name>/), then pairs them episode by episode with
 # `bnbrl compare` (SR difference with its paired 95 % interval, exact McNemar p), one row each
 # in results/test_seeds/comparisons.csv. Run from the repository root after `cargo build
-# --release` (8 evaluations, two at a time; ≈ 15 min on 2 cores); `--pairs-only` skips the
+# --release` (9 evaluations, two at a time; ≈ 15 min on 2 cores); `--pairs-only` skips the
 # evaluations and pairs the outcome files already there.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -18,6 +18,7 @@ if [ "${1:-}" != --pairs-only ]; then {
   eval_job 26m bnbrl_plus_fovmix270_26m --fov 120
   eval_job 28m bnbrl_plus_fovmix270_28m --fov 270
   eval_job 28m bnbrl_plus_fovmix270_28m --fov 120
+  eval_job fov120_28m bnbrl_plus_fov120_28m --fov 120
   eval_job 27m_best bnbrl_plus_fovmix270_27m/best --fov 270
   eval_job 27m_best bnbrl_plus_fovmix270_27m/best --fov 120
   eval_job gst_hh_attn_fovcur_blink_11m gst_hh_attn_fovcur_blink_11m --fov 270 --scenario blink
@@ -40,3 +41,5 @@ pair 26m/${b}_standard_fov270.csv 27m_best/${b}_standard_fov270.csv
 pair 26m/${b}_standard_fov120.csv 27m_best/${b}_standard_fov120.csv
 pair 26m/${b}_standard_fov270.csv 28m/${b}_standard_fov270.csv
 pair 26m/${b}_standard_fov120.csv 28m/${b}_standard_fov120.csv
+# The 120° fine-tune against the model it started from, at 120°.
+pair 26m/${b}_standard_fov120.csv fov120_28m/${b}_standard_fov120.csv
