@@ -35,6 +35,9 @@ pub enum Command {
     /// Compare two evaluations of the same test episodes episode by episode: the SR difference
     /// with its paired 95 % interval and McNemar's exact test.
     Compare(CompareArgs),
+    /// Average the parameters of several trained networks of one architecture (e.g.
+    /// neighbouring checkpoints of one run) into a new training folder to evaluate.
+    Average(AverageArgs),
     /// Trajectory predictor: collect windows, train GST, evaluate against constant velocity.
     Predictor {
         #[command(subcommand)]
@@ -243,6 +246,18 @@ pub struct CompareArgs {
 }
 
 #[derive(Debug, Args)]
+pub struct AverageArgs {
+    /// Training folders (config.toml + model.bpk, as `bnbrl train` writes them, or their
+    /// `best/`) to average; at least two, all of one policy, widths and crowd size.
+    #[arg(long = "checkpoint", value_name = "DIR", required = true)]
+    pub checkpoints: Vec<PathBuf>,
+    /// Folder to write: model.bpk, config.toml (the first checkpoint's) and averaged_from.toml
+    /// (the sources). It must not hold a model.bpk already.
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+}
+
+#[derive(Debug, Args)]
 pub struct RenderArgs {
     /// An episode CSV written by `eval --record DIR` (DIR/episode_0000.csv, …).
     pub episode: PathBuf,
@@ -274,6 +289,7 @@ pub fn run() -> Result<()> {
         Command::Render(args) => run_render(&args),
         Command::Plot(args) => run_plot(&args),
         Command::Compare(args) => run_compare(&args),
+        Command::Average(args) => run_average(&args),
         Command::Predictor { action } => run_predictor(&action),
     }
 }
@@ -868,6 +884,81 @@ fn run_compare(args: &CompareArgs) -> Result<()> {
         )?;
         say!("appended to {}", path.display());
     }
+    Ok(())
+}
+
+/// The source list written beside an averaged network.
+#[derive(serde::Serialize)]
+struct AveragedFrom {
+    /// The training folders averaged, in the order given.
+    checkpoints: Vec<String>,
+    /// Parameters per network.
+    parameters: usize,
+}
+
+fn run_average(args: &AverageArgs) -> Result<()> {
+    anyhow::ensure!(
+        args.checkpoints.len() >= 2,
+        "averaging needs at least two --checkpoint folders (got {})",
+        args.checkpoints.len()
+    );
+    let model_path = args.out.join("model.bpk");
+    anyhow::ensure!(
+        !model_path.exists(),
+        "{} exists already; averaging writes a new folder and never overwrites a network",
+        model_path.display()
+    );
+    let device = burn::prelude::Device::flex();
+    let first = checkpoint_config(&args.checkpoints[0])?;
+    let mut networks = Vec::with_capacity(args.checkpoints.len());
+    for dir in &args.checkpoints {
+        let config = checkpoint_config(dir)?;
+        // Parameters are matched by position, so the architectures must agree exactly.
+        anyhow::ensure!(
+            config.policy.kind == first.policy.kind
+                && config.policy.net == first.policy.net
+                && config.sim.human_count == first.sim.human_count,
+            "{} holds a `{}` network (widths {:?}, {} human slots) but {} a `{}` one (widths {:?}, \
+             {} human slots); only networks of one architecture average",
+            dir.display(),
+            config.policy.kind.name(),
+            config.policy.net.widths(),
+            config.sim.human_count,
+            args.checkpoints[0].display(),
+            first.policy.kind.name(),
+            first.policy.net.widths(),
+            first.sim.human_count
+        );
+        networks.push(crate::rl::train::load_model(
+            &config,
+            &dir.join("model.bpk"),
+            &device,
+        )?);
+    }
+    let parameters = crate::policy::net::parameter_count(&networks[0]);
+    let averaged =
+        crate::policy::average::average_parameters(networks).map_err(anyhow::Error::msg)?;
+    crate::files::save_module(&averaged, &model_path)?;
+    save_config(&first, &args.out.join("config.toml"))?;
+    let sources = AveragedFrom {
+        checkpoints: args
+            .checkpoints
+            .iter()
+            .map(|d| d.display().to_string())
+            .collect(),
+        parameters,
+    };
+    crate::files::write_atomic(
+        &args.out.join("averaged_from.toml"),
+        toml::to_string(&sources)?,
+    )?;
+    say!(
+        "averaged {} `{}` networks ({parameters} parameters each) into {} (evaluate with `bnbrl eval --checkpoint {}`)",
+        args.checkpoints.len(),
+        first.policy.kind.name(),
+        model_path.display(),
+        args.out.display()
+    );
     Ok(())
 }
 

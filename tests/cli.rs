@@ -413,12 +413,22 @@ fn out_of_range_values_exit_nonzero_naming_key_and_range() {
 fn help_describes_every_subcommand() {
     let out = bnbrl(&["--help"]);
     assert!(out.status.success());
-    assert!(stdout(&out).contains("eval") && stdout(&out).contains("render"));
-    for sub in ["eval", "render", "predictor"] {
+    let top = stdout(&out);
+    for sub in [
+        "train",
+        "eval",
+        "render",
+        "plot",
+        "compare",
+        "average",
+        "predictor",
+    ] {
+        assert!(top.contains(sub), "--help does not list {sub}");
         let out = bnbrl(&[sub, "--help"]);
         assert!(out.status.success(), "{sub} --help failed");
         assert!(stdout(&out).contains("Usage"), "{sub}");
     }
+    assert!(stdout(&bnbrl(&["train", "--help"])).contains("--set <KEY=VALUE>"));
     let eval_help = stdout(&bnbrl(&["eval", "--help"]));
     for flag in [
         "--scenario",
@@ -811,4 +821,115 @@ fn no_curriculum_or_set_trains_the_full_crowd_and_saves_the_config_without_stage
     );
     // `--set` gives the same run as the dedicated flag.
     assert_eq!(saved("set").replace("/set", "/full"), saved("full"));
+}
+
+#[test]
+fn average_writes_a_network_that_evaluates_like_its_sources() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = |p: &str| dir.path().join(p).to_str().unwrap().to_string();
+    let config = tiny_train_config(dir.path(), "bnbrl_plus");
+    for (run, seed) in [("a", "1"), ("b", "2")] {
+        let out = bnbrl(&[
+            "train",
+            "--config",
+            config.to_str().unwrap(),
+            "--out",
+            &path(run),
+            "--seed",
+            seed,
+            "--quiet",
+        ]);
+        assert!(out.status.success(), "{run}: {}", stderr(&out));
+    }
+    let eval_row = |run: &str| {
+        let csv = path(&format!("{run}.csv"));
+        let out = bnbrl(&[
+            "eval",
+            "--checkpoint",
+            &path(run),
+            "--episodes",
+            "6",
+            "--quiet",
+            "--csv",
+            &csv,
+        ]);
+        assert!(out.status.success(), "{run}: {}", stderr(&out));
+        csv_rows(Path::new(&csv)).remove(0)
+    };
+    // The mean of a network and itself is that network, bit for bit.
+    let out = bnbrl(&[
+        "average",
+        "--checkpoint",
+        &path("a"),
+        "--checkpoint",
+        &path("a"),
+        "--out",
+        &path("a_a"),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(
+        stdout(&out).contains("averaged 2 `bnbrl_plus` networks"),
+        "{}",
+        stdout(&out)
+    );
+    assert_eq!(eval_row("a_a"), eval_row("a"));
+    let sources = std::fs::read_to_string(dir.path().join("a_a/averaged_from.toml")).unwrap();
+    assert!(
+        sources.contains("checkpoints = [") && sources.contains("parameters = "),
+        "{sources}"
+    );
+    // Two different networks average into a third that evaluates.
+    let out = bnbrl(&[
+        "average",
+        "--checkpoint",
+        &path("a"),
+        "--checkpoint",
+        &path("b"),
+        "--out",
+        &path("a_b"),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    eval_row("a_b");
+    let a = std::fs::read(dir.path().join("a/model.bpk")).unwrap();
+    let ab = std::fs::read(dir.path().join("a_b/model.bpk")).unwrap();
+    assert_ne!(a, ab);
+    // An existing network is never overwritten; one folder, other architectures and
+    // non-training folders are refused with what was expected.
+    let out = bnbrl(&[
+        "average",
+        "--checkpoint",
+        &path("a"),
+        "--checkpoint",
+        &path("b"),
+        "--out",
+        &path("a"),
+    ]);
+    fails_mentioning(&out, &["model.bpk exists already"]);
+    assert_eq!(std::fs::read(dir.path().join("a/model.bpk")).unwrap(), a);
+    let out = bnbrl(&["average", "--checkpoint", &path("a"), "--out", &path("x")]);
+    fails_mentioning(&out, &["at least two"]);
+    let other = tiny_train_config(&dir.path().join("other"), "gst_hh_attn");
+    let out = bnbrl(&["train", "--config", other.to_str().unwrap(), "--quiet"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let out = bnbrl(&[
+        "average",
+        "--checkpoint",
+        &path("a"),
+        "--checkpoint",
+        &path("other/gst_hh_attn"),
+        "--out",
+        &path("y"),
+    ]);
+    fails_mentioning(&out, &["gst_hh_attn", "bnbrl_plus", "one architecture"]);
+    let out = bnbrl(&[
+        "average",
+        "--checkpoint",
+        &path("a"),
+        "--checkpoint",
+        "/nonexistent/run",
+        "--out",
+        &path("z"),
+    ]);
+    fails_mentioning(&out, &["/nonexistent/run", "config.toml"]);
+    assert!(!dir.path().join("y").exists() && !dir.path().join("z").exists());
 }

@@ -1,6 +1,7 @@
 //! Policies: what drives the robot (SPEC §6). A policy sees only an [`Observation`]: the
 //! robot's own state (proprioception) and the sensor's scan, never the world's hidden state.
 
+pub mod average;
 pub mod features;
 pub mod learned;
 pub mod net;
