@@ -4,7 +4,7 @@
 # into results/test_seeds/outcomes/<name>/), then pairs them episode by episode with
 # `bnbrl compare` (SR difference with its paired 95 % interval, exact McNemar p), one row each
 # in results/test_seeds/comparisons.csv. Run from the repository root after `cargo build
-# --release` (9 evaluations, two at a time; ≈ 15 min on 2 cores); `--pairs-only` skips the
+# --release` (11 evaluations, two at a time; ≈ 18 min on 2 cores); `--pairs-only` skips the
 # evaluations and pairs the outcome files already there.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -19,6 +19,8 @@ if [ "${1:-}" != --pairs-only ]; then {
   eval_job 28m bnbrl_plus_fovmix270_28m --fov 270
   eval_job 28m bnbrl_plus_fovmix270_28m --fov 120
   eval_job fov120_28m bnbrl_plus_fov120_28m --fov 120
+  eval_job soup bnbrl_plus_fovmix270_soup --fov 270
+  eval_job soup bnbrl_plus_fovmix270_soup --fov 120
   eval_job 27m_best bnbrl_plus_fovmix270_27m/best --fov 270
   eval_job 27m_best bnbrl_plus_fovmix270_27m/best --fov 120
   eval_job gst_hh_attn_fovcur_blink_11m gst_hh_attn_fovcur_blink_11m --fov 270 --scenario blink
@@ -43,3 +45,6 @@ pair 26m/${b}_standard_fov270.csv 28m/${b}_standard_fov270.csv
 pair 26m/${b}_standard_fov120.csv 28m/${b}_standard_fov120.csv
 # The 120° fine-tune against the model it started from, at 120°.
 pair 26m/${b}_standard_fov120.csv fov120_28m/${b}_standard_fov120.csv
+# The parameter average of the 26.6M, 27.5M and 28.6M weights against the 26.6M model.
+pair 26m/${b}_standard_fov270.csv soup/${b}_standard_fov270.csv
+pair 26m/${b}_standard_fov120.csv soup/${b}_standard_fov120.csv

@@ -23,11 +23,12 @@ spec() {
     27m_best) echo "bnbrl_plus _fovmix270_27m/best 270 120" ;;
     28m) echo "bnbrl_plus _fovmix270_28m 270 120" ;;
     fov120_28m) echo "bnbrl_plus _fov120_28m 270 120" ;;
-    *) echo "unknown model $1; known: 26m gst_hh_attn_fovcur_blink_11m orca 27m 27m_best 28m fov120_28m" >&2; exit 2 ;;
+    soup) echo "bnbrl_plus _fovmix270_soup 270 120" ;;
+    *) echo "unknown model $1; known: 26m gst_hh_attn_fovcur_blink_11m orca 27m 27m_best 28m fov120_28m soup" >&2; exit 2 ;;
   esac
 }
 names=("$@")
-[ ${#names[@]} -gt 0 ] || names=(26m gst_hh_attn_fovcur_blink_11m orca 27m 27m_best 28m fov120_28m)
+[ ${#names[@]} -gt 0 ] || names=(26m gst_hh_attn_fovcur_blink_11m orca 27m 27m_best 28m fov120_28m soup)
 for name in "${names[@]}"; do spec "$name" > /dev/null; done
 for name in "${names[@]}"; do
   read -r policy suffix fovs <<< "$(spec "$name")"
