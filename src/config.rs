@@ -1520,12 +1520,12 @@ mod tests {
         assert_eq!(Config::load(&path).unwrap(), Config::default());
     }
 
-    fn write_temp_config(name: &str, text: &str) -> PathBuf {
-        let dir = std::env::temp_dir().join(format!("bnbrl_config_{}_{name}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("config.toml");
+    /// A config file in a fresh temporary folder (removed when the returned guard drops).
+    fn write_temp_config(text: &str) -> (tempfile::TempDir, PathBuf) {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("config.toml");
         std::fs::write(&path, text).unwrap();
-        path
+        (dir, path)
     }
 
     fn set(flag: &str) -> KeyOverride {
@@ -1534,7 +1534,8 @@ mod tests {
 
     #[test]
     fn missing_file_is_named_with_its_reason_once() {
-        let path = std::env::temp_dir().join("bnbrl_no_such_config.toml");
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("bnbrl_no_such_config.toml");
         let err = Config::load(&path).unwrap_err();
         // How main prints it: the error with its cause chain.
         let printed = format!("{:#}", anyhow::Error::from(err));
@@ -1544,8 +1545,7 @@ mod tests {
 
     #[test]
     fn set_overrides_replace_file_values_and_fill_omitted_tables() {
-        let path = write_temp_config(
-            "set_ok",
+        let (_dir, path) = write_temp_config(
             "[sensor]\nfov_deg = 270.0\n[train]\nblink_envs = 10\nenv_fovs_deg = [270.0, 120.0]\n",
         );
         let c = Config::load_with_overrides(
@@ -1574,7 +1574,7 @@ mod tests {
 
     #[test]
     fn set_overrides_with_unknown_keys_or_wrong_types_name_the_flag() {
-        let path = write_temp_config("set_bad", "[train]\nlr = 3e-4\n");
+        let (_dir, path) = write_temp_config("[train]\nlr = 3e-4\n");
         let err = |flag: &str| {
             Config::load_with_overrides(&path, &[set(flag)])
                 .unwrap_err()

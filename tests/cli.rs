@@ -856,16 +856,17 @@ fn average_writes_a_network_that_evaluates_like_its_sources() {
         assert!(out.status.success(), "{run}: {}", stderr(&out));
         csv_rows(Path::new(&csv)).remove(0)
     };
+    // `bnbrl average` of the named runs (absolute paths stay as they are) into `out`.
+    let average = |sources: &[&str], out: &str| {
+        let mut args = vec!["average".to_string()];
+        for source in sources {
+            args.extend(["--checkpoint".to_string(), path(source)]);
+        }
+        args.extend(["--out".to_string(), path(out)]);
+        bnbrl(&args.iter().map(String::as_str).collect::<Vec<_>>())
+    };
     // The mean of a network and itself is that network, bit for bit.
-    let out = bnbrl(&[
-        "average",
-        "--checkpoint",
-        &path("a"),
-        "--checkpoint",
-        &path("a"),
-        "--out",
-        &path("a_a"),
-    ]);
+    let out = average(&["a", "a"], "a_a");
     assert!(out.status.success(), "{}", stderr(&out));
     assert!(
         stdout(&out).contains("averaged 2 `bnbrl_plus` networks"),
@@ -879,15 +880,7 @@ fn average_writes_a_network_that_evaluates_like_its_sources() {
         "{sources}"
     );
     // Two different networks average into a third that evaluates.
-    let out = bnbrl(&[
-        "average",
-        "--checkpoint",
-        &path("a"),
-        "--checkpoint",
-        &path("b"),
-        "--out",
-        &path("a_b"),
-    ]);
+    let out = average(&["a", "b"], "a_b");
     assert!(out.status.success(), "{}", stderr(&out));
     eval_row("a_b");
     let a = std::fs::read(dir.path().join("a/model.bpk")).unwrap();
@@ -895,41 +888,17 @@ fn average_writes_a_network_that_evaluates_like_its_sources() {
     assert_ne!(a, ab);
     // An existing network is never overwritten; one folder, other architectures and
     // non-training folders are refused with what was expected.
-    let out = bnbrl(&[
-        "average",
-        "--checkpoint",
-        &path("a"),
-        "--checkpoint",
-        &path("b"),
-        "--out",
-        &path("a"),
-    ]);
+    let out = average(&["a", "b"], "a");
     fails_mentioning(&out, &["model.bpk exists already"]);
     assert_eq!(std::fs::read(dir.path().join("a/model.bpk")).unwrap(), a);
-    let out = bnbrl(&["average", "--checkpoint", &path("a"), "--out", &path("x")]);
+    let out = average(&["a"], "x");
     fails_mentioning(&out, &["at least two"]);
     let other = tiny_train_config(&dir.path().join("other"), "gst_hh_attn");
     let out = bnbrl(&["train", "--config", other.to_str().unwrap(), "--quiet"]);
     assert!(out.status.success(), "{}", stderr(&out));
-    let out = bnbrl(&[
-        "average",
-        "--checkpoint",
-        &path("a"),
-        "--checkpoint",
-        &path("other/gst_hh_attn"),
-        "--out",
-        &path("y"),
-    ]);
+    let out = average(&["a", "other/gst_hh_attn"], "y");
     fails_mentioning(&out, &["gst_hh_attn", "bnbrl_plus", "one architecture"]);
-    let out = bnbrl(&[
-        "average",
-        "--checkpoint",
-        &path("a"),
-        "--checkpoint",
-        "/nonexistent/run",
-        "--out",
-        &path("z"),
-    ]);
+    let out = average(&["a", "/nonexistent/run"], "z");
     fails_mentioning(&out, &["/nonexistent/run", "config.toml"]);
     assert!(!dir.path().join("y").exists() && !dir.path().join("z").exists());
 }

@@ -53,12 +53,12 @@ pub fn average_parameters(mut models: Vec<ActorCritic>) -> Result<ActorCritic, S
     let mut sums = flat_parameters(&first);
     for (i, other) in models.iter().enumerate() {
         let params = flat_parameters(other);
-        let same_shapes = params.len() == sums.len()
+        let same_sizes = params.len() == sums.len()
             && params
                 .iter()
                 .zip(&sums)
                 .all(|(a, b)| a.shape().num_elements() == b.shape().num_elements());
-        if !same_shapes {
+        if !same_sizes {
             return Err(format!(
                 "network {} has other parameters than network 1 ({} tensors against {})",
                 i + 2,
