@@ -909,10 +909,14 @@ fn run_average(args: &AverageArgs) -> Result<()> {
         model_path.display()
     );
     let device = burn::prelude::Device::flex();
-    let first = checkpoint_config(&args.checkpoints[0])?;
-    let mut networks = Vec::with_capacity(args.checkpoints.len());
-    for dir in &args.checkpoints {
-        let config = checkpoint_config(dir)?;
+    let configs = args
+        .checkpoints
+        .iter()
+        .map(|dir| checkpoint_config(dir))
+        .collect::<Result<Vec<Config>>>()?;
+    let first = &configs[0];
+    let mut networks = Vec::with_capacity(configs.len());
+    for (dir, config) in args.checkpoints.iter().zip(&configs) {
         // Parameters are matched by position, so the architectures must agree exactly.
         anyhow::ensure!(
             config.policy.kind == first.policy.kind
@@ -930,7 +934,7 @@ fn run_average(args: &AverageArgs) -> Result<()> {
             first.sim.human_count
         );
         networks.push(crate::rl::train::load_model(
-            &config,
+            config,
             &dir.join("model.bpk"),
             &device,
         )?);
@@ -939,7 +943,7 @@ fn run_average(args: &AverageArgs) -> Result<()> {
     let averaged =
         crate::policy::average::average_parameters(networks).map_err(anyhow::Error::msg)?;
     crate::files::save_module(&averaged, &model_path)?;
-    save_config(&first, &args.out.join("config.toml"))?;
+    save_config(first, &args.out.join("config.toml"))?;
     let sources = AveragedFrom {
         checkpoints: args
             .checkpoints
