@@ -137,8 +137,10 @@ pub struct EvalArgs {
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// A folder written by `bnbrl train` (config.toml + model.bpk): evaluates that network.
-    #[arg(long, value_name = "DIR")]
-    pub checkpoint: Option<PathBuf>,
+    /// Repeated, the networks (of one architecture) act as one policy, an ensemble: their
+    /// mean actions averaged, each with its own recurrent state; the row reads `KIND[ens:N]`.
+    #[arg(long = "checkpoint", value_name = "DIR")]
+    pub checkpoints: Vec<PathBuf>,
     /// Policy to evaluate (overrides policy.kind). A learned kind without --checkpoint
     /// evaluates its shipped model in models/KIND; with no policy, config or checkpoint at
     /// all, the shipped bnbrl_plus is evaluated.
@@ -300,17 +302,24 @@ pub fn shipped_model_dir(kind: PolicyKind) -> PathBuf {
     Path::new("models").join(kind.name())
 }
 
-/// The network folder an evaluation uses: `--checkpoint`, else the shipped model of the
-/// learned policy asked for (`--policy`, the config's `policy.kind`, or — with no policy, config
-/// or checkpoint at all — the seed's method, `bnbrl_plus`); none for ORCA.
-/// `file_kind`: the `policy.kind` of the `--config` file, when one was given.
-fn network_dir(args: &EvalArgs, file_kind: Option<PolicyKind>) -> Result<Option<PathBuf>> {
-    if let Some(dir) = &args.checkpoint {
-        return Ok(Some(dir.clone()));
+/// The network folders an evaluation uses: the `--checkpoint`s, else the config file's
+/// `eval.networks`, else the shipped model of the learned policy asked for (`--policy`, the
+/// config's `policy.kind`, or — with no policy, config or checkpoint at all — the seed's
+/// method, `bnbrl_plus`); none for ORCA. `file`: the `--config` file's config, when one was
+/// given.
+fn network_dirs(args: &EvalArgs, file: Option<&Config>) -> Result<Vec<PathBuf>> {
+    if !args.checkpoints.is_empty() {
+        return Ok(args.checkpoints.clone());
     }
-    let kind = args.policy.or(file_kind).unwrap_or(PolicyKind::BnbrlPlus);
+    if let Some(c) = file.filter(|c| !c.eval.networks.is_empty()) {
+        return Ok(c.eval.networks.clone());
+    }
+    let kind = args
+        .policy
+        .or(file.map(|c| c.policy.kind))
+        .unwrap_or(PolicyKind::BnbrlPlus);
     if !kind.is_learned() {
-        return Ok(None);
+        return Ok(Vec::new());
     }
     let dir = shipped_model_dir(kind);
     anyhow::ensure!(
@@ -321,19 +330,46 @@ fn network_dir(args: &EvalArgs, file_kind: Option<PolicyKind>) -> Result<Option<
         kind.name(),
         dir.display()
     );
-    Ok(Some(dir))
+    Ok(vec![dir])
+}
+
+/// Refuses a network (the run `config` saved in `dir`) whose architecture differs from the
+/// first one's (`first` in `first_dir`): networks are combined parameter by parameter
+/// (`average`) or fed the same observations (an ensemble), so policy kind, widths and crowd
+/// size must agree. `purpose` ends the message ("… only networks of one architecture …").
+fn ensure_one_architecture(
+    (first_dir, first): (&Path, &Config),
+    (dir, config): (&Path, &Config),
+    purpose: &str,
+) -> Result<()> {
+    anyhow::ensure!(
+        config.policy.kind == first.policy.kind
+            && config.policy.net == first.policy.net
+            && config.sim.human_count == first.sim.human_count,
+        "{} holds a `{}` network (widths {:?}, {} human slots) but {} a `{}` one (widths {:?}, \
+         {} human slots); {purpose}",
+        dir.display(),
+        config.policy.kind.name(),
+        config.policy.net.widths(),
+        config.sim.human_count,
+        first_dir.display(),
+        first.policy.kind.name(),
+        first.policy.net.widths(),
+        first.sim.human_count
+    );
+    Ok(())
 }
 
 /// Loads the config file (or the defaults), applies the command-line overrides and validates
 /// the result once. A violation names the flag when a flag set the value. Also returns the
-/// folder of the network to evaluate ([`network_dir`]).
-pub fn resolve_eval_config(args: &EvalArgs) -> Result<(Config, Option<PathBuf>)> {
+/// folders of the networks to evaluate ([`network_dirs`]; recorded in `eval.networks`).
+pub fn resolve_eval_config(args: &EvalArgs) -> Result<(Config, Vec<PathBuf>)> {
     let (mut config, origin) = match &args.config {
         Some(path) => (Config::load(path)?, path.display().to_string()),
         None => (Config::default(), "built-in defaults".to_string()),
     };
-    let network = network_dir(args, args.config.is_some().then_some(config.policy.kind))?;
-    if let Some(dir) = &network {
+    let networks = network_dirs(args, args.config.is_some().then_some(&config))?;
+    if let Some(dir) = networks.first() {
         let run = checkpoint_config(dir)?;
         if args.config.is_none() {
             // The run's own settings (sim, sensor, predictor) are the evaluation's defaults.
@@ -360,8 +396,16 @@ pub fn resolve_eval_config(args: &EvalArgs) -> Result<(Config, Option<PathBuf>)>
                 config.policy.net.widths()
             );
         }
+        for other in &networks[1..] {
+            ensure_one_architecture(
+                (dir, &run),
+                (other, &checkpoint_config(other)?),
+                "an ensemble takes networks of one architecture",
+            )?;
+        }
         config.policy = run.policy;
         config.sim.human_count = run.sim.human_count;
+        config.eval.networks = networks.clone();
     }
     if let Some(w) = args.weights {
         config.policy.bayes.eval_weights = w;
@@ -395,7 +439,7 @@ pub fn resolve_eval_config(args: &EvalArgs) -> Result<(Config, Option<PathBuf>)>
         flags.push(("eval.threads", "--threads"));
     }
     validate_with_flags(&config, &origin, &flags)?;
-    Ok((config, network))
+    Ok((config, networks))
 }
 
 /// Validates a config whose values came from `origin` (a file or the defaults) and from
@@ -474,7 +518,7 @@ fn run_train(args: &TrainArgs) -> Result<()> {
         let results = eval::learned::evaluate_network(
             &config,
             Scenario::Standard,
-            model,
+            std::slice::from_ref(model),
             (config.train.eval_episodes, &|i| {
                 eval::validation_episode_seed(base, i)
             }),
@@ -544,22 +588,38 @@ fn run_train(args: &TrainArgs) -> Result<()> {
     Ok(())
 }
 
+/// The policy column of an evaluation's rows: the kind, and in brackets an ensemble's size
+/// (`ens:N`) and a Bayesian policy's sampled weights (`sample`, `mc:N`), e.g.
+/// `bnbrl_plus[ens:3,mc:4]`.
+fn policy_label(config: &Config) -> String {
+    let mut tags = Vec::new();
+    if config.eval.networks.len() > 1 {
+        tags.push(format!("ens:{}", config.eval.networks.len()));
+    }
+    let weights = config.policy.bayes.eval_weights;
+    if config.policy.kind.is_bayesian() && weights != crate::config::EvalWeights::Mean {
+        tags.push(String::from(weights));
+    }
+    if tags.is_empty() {
+        config.policy.kind.name().to_string()
+    } else {
+        format!("{}[{}]", config.policy.kind.name(), tags.join(","))
+    }
+}
+
 fn run_eval(args: &EvalArgs) -> Result<()> {
-    let (config, network_dir) = resolve_eval_config(args)?;
-    let network = match &network_dir {
-        Some(dir) => Some(crate::rl::train::load_model(
-            &config,
-            &dir.join("model.bpk"),
-            &burn::prelude::Device::flex(),
-        )?),
-        None => None,
-    };
-    // A Bayesian policy evaluated with sampled weights says so in its row.
-    let policy = match config.policy.bayes.eval_weights {
-        crate::config::EvalWeights::Mean => config.policy.kind.name().to_string(),
-        _ if !config.policy.kind.is_bayesian() => config.policy.kind.name().to_string(),
-        w => format!("{}[{}]", config.policy.kind.name(), String::from(w)),
-    };
+    let (config, network_dirs) = resolve_eval_config(args)?;
+    let networks = network_dirs
+        .iter()
+        .map(|dir| {
+            crate::rl::train::load_model(
+                &config,
+                &dir.join("model.bpk"),
+                &burn::prelude::Device::flex(),
+            )
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let policy = policy_label(&config);
     let policy = policy.as_str();
     let fov = config.sensor.fov_deg;
     let scenario = config.eval.scenario;
@@ -576,7 +636,7 @@ fn run_eval(args: &EvalArgs) -> Result<()> {
             &EvalOptions {
                 record_dir,
                 progress,
-                network: network.as_ref(),
+                networks: &networks,
             },
         )?;
         if let Some(dir) = &args.outcomes {
@@ -918,21 +978,11 @@ fn run_average(args: &AverageArgs) -> Result<()> {
     let mut networks = Vec::with_capacity(configs.len());
     for (dir, config) in args.checkpoints.iter().zip(&configs) {
         // Parameters are matched by position, so the architectures must agree exactly.
-        anyhow::ensure!(
-            config.policy.kind == first.policy.kind
-                && config.policy.net == first.policy.net
-                && config.sim.human_count == first.sim.human_count,
-            "{} holds a `{}` network (widths {:?}, {} human slots) but {} a `{}` one (widths {:?}, \
-             {} human slots); only networks of one architecture average",
-            dir.display(),
-            config.policy.kind.name(),
-            config.policy.net.widths(),
-            config.sim.human_count,
-            args.checkpoints[0].display(),
-            first.policy.kind.name(),
-            first.policy.net.widths(),
-            first.sim.human_count
-        );
+        ensure_one_architecture(
+            (&args.checkpoints[0], first),
+            (dir, config),
+            "only networks of one architecture average",
+        )?;
         networks.push(crate::rl::train::load_model(
             config,
             &dir.join("model.bpk"),
@@ -1024,6 +1074,89 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("--episodes"), "{err}");
+    }
+
+    /// A folder holding the resolved config of a `kind` run (all an eval resolution reads).
+    fn run_folder(root: &Path, name: &str, kind: PolicyKind, humans: usize) -> PathBuf {
+        let dir = root.join(name);
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut c = Config::default();
+        c.policy.kind = kind;
+        c.sim.human_count = humans;
+        save_config(&c, &dir.join("config.toml")).unwrap();
+        dir
+    }
+
+    #[test]
+    fn networks_come_from_checkpoint_flags_else_the_config_file_and_are_recorded() {
+        let root = tempfile::tempdir().unwrap();
+        let a = run_folder(root.path(), "a", PolicyKind::BnbrlPlus, 20);
+        let b = run_folder(root.path(), "b", PolicyKind::BnbrlPlus, 20);
+        let (a_str, b_str) = (a.to_str().unwrap(), b.to_str().unwrap());
+        let (c, dirs) = resolve_eval_config(&parse(&[
+            "eval",
+            "--checkpoint",
+            a_str,
+            "--checkpoint",
+            b_str,
+        ]))
+        .unwrap();
+        assert_eq!(dirs, [a.clone(), b.clone()]);
+        assert_eq!(c.eval.networks, dirs);
+        assert_eq!(policy_label(&c), "bnbrl_plus[ens:2]");
+        // A config file's eval.networks stands for the flags; a flag replaces it.
+        let file = root.path().join("e.toml");
+        std::fs::write(
+            &file,
+            format!("[policy]\nkind = \"bnbrl_plus\"\n[eval]\nnetworks = [{a_str:?}, {b_str:?}]\n"),
+        )
+        .unwrap();
+        let file = file.to_str().unwrap();
+        let (c, dirs) = resolve_eval_config(&parse(&["eval", "--config", file])).unwrap();
+        assert_eq!((dirs.len(), c.eval.networks.len()), (2, 2));
+        let (c, dirs) =
+            resolve_eval_config(&parse(&["eval", "--config", file, "--checkpoint", b_str]))
+                .unwrap();
+        assert_eq!(
+            (dirs, c.eval.networks.clone()),
+            (vec![b.clone()], vec![b.clone()])
+        );
+        assert_eq!(policy_label(&c), "bnbrl_plus");
+        let (c, _) = resolve_eval_config(&parse(&[
+            "eval",
+            "--checkpoint",
+            a_str,
+            "--checkpoint",
+            b_str,
+            "--weights",
+            "mc:4",
+        ]))
+        .unwrap();
+        assert_eq!(policy_label(&c), "bnbrl_plus[ens:2,mc:4]");
+    }
+
+    #[test]
+    fn an_ensemble_of_other_architectures_is_refused_naming_both_folders() {
+        let root = tempfile::tempdir().unwrap();
+        let a = run_folder(root.path(), "a", PolicyKind::BnbrlPlus, 20);
+        for (name, kind, humans) in [
+            ("other_kind", PolicyKind::GstHhAttn, 20),
+            ("other_crowd", PolicyKind::BnbrlPlus, 5),
+        ] {
+            let other = run_folder(root.path(), name, kind, humans);
+            let err = resolve_eval_config(&parse(&[
+                "eval",
+                "--checkpoint",
+                a.to_str().unwrap(),
+                "--checkpoint",
+                other.to_str().unwrap(),
+            ]))
+            .unwrap_err()
+            .to_string();
+            for needle in [name, "/a ", "ensemble", "one architecture"] {
+                assert!(err.contains(needle), "{needle:?} missing in: {err}");
+            }
+        }
     }
 
     fn parse_train(args: &[&str]) -> TrainArgs {

@@ -768,6 +768,11 @@ pub struct EvalConfig {
     /// Worker threads for parallel episodes; 0 uses every core.
     #[serde(deserialize_with = "whole_number")]
     pub threads: usize,
+    /// Training folders of the learned policy evaluated: one network, or several of one
+    /// architecture as an ensemble (their mean actions averaged). `bnbrl eval` records here
+    /// the folders it evaluated (`--checkpoint`, or the shipped model); in a config file it
+    /// stands for `--checkpoint` flags. Empty: the shipped model of `policy.kind`.
+    pub networks: Vec<PathBuf>,
 }
 
 impl Default for EvalConfig {
@@ -778,6 +783,7 @@ impl Default for EvalConfig {
             seed_count: 1,
             scenario: Scenario::Standard,
             threads: 0,
+            networks: Vec::new(),
         }
     }
 }

@@ -824,7 +824,7 @@ fn no_curriculum_or_set_trains_the_full_crowd_and_saves_the_config_without_stage
 }
 
 #[test]
-fn average_writes_a_network_that_evaluates_like_its_sources() {
+fn average_and_ensemble_combine_networks_of_one_architecture() {
     let dir = tempfile::tempdir().unwrap();
     let path = |p: &str| dir.path().join(p).to_str().unwrap().to_string();
     let config = tiny_train_config(dir.path(), "bnbrl_plus");
@@ -841,20 +841,21 @@ fn average_writes_a_network_that_evaluates_like_its_sources() {
         ]);
         assert!(out.status.success(), "{run}: {}", stderr(&out));
     }
+    // `bnbrl eval` of the named runs (several: an ensemble) on 6 episodes.
+    let eval_runs = |runs: &[&str], csv: &str| {
+        let mut args = vec!["eval".to_string()];
+        for run in runs {
+            args.extend(["--checkpoint".to_string(), path(run)]);
+        }
+        args.extend(["--episodes", "6", "--quiet", "--csv"].map(String::from));
+        args.push(path(csv));
+        bnbrl(&args.iter().map(String::as_str).collect::<Vec<_>>())
+    };
     let eval_row = |run: &str| {
-        let csv = path(&format!("{run}.csv"));
-        let out = bnbrl(&[
-            "eval",
-            "--checkpoint",
-            &path(run),
-            "--episodes",
-            "6",
-            "--quiet",
-            "--csv",
-            &csv,
-        ]);
+        let csv = format!("{run}.csv");
+        let out = eval_runs(&[run], &csv);
         assert!(out.status.success(), "{run}: {}", stderr(&out));
-        csv_rows(Path::new(&csv)).remove(0)
+        csv_rows(&dir.path().join(&csv)).remove(0)
     };
     // `bnbrl average` of the named runs (absolute paths stay as they are) into `out`.
     let average = |sources: &[&str], out: &str| {
@@ -901,4 +902,38 @@ fn average_writes_a_network_that_evaluates_like_its_sources() {
     let out = average(&["a", "/nonexistent/run"], "z");
     fails_mentioning(&out, &["/nonexistent/run", "config.toml"]);
     assert!(!dir.path().join("y").exists() && !dir.path().join("z").exists());
+
+    // An ensemble of a network with itself acts exactly like it; its row says `[ens:2]`.
+    let out = eval_runs(&["a", "a"], "ens_a_a.csv");
+    assert!(out.status.success(), "{}", stderr(&out));
+    let (alone, twice) = (
+        eval_row("a"),
+        csv_rows(&dir.path().join("ens_a_a.csv")).remove(0),
+    );
+    assert_eq!(&twice[0], "bnbrl_plus[ens:2]");
+    assert_eq!(
+        alone.iter().skip(1).collect::<Vec<_>>(),
+        twice.iter().skip(1).collect::<Vec<_>>()
+    );
+    // Two different networks: the resolved config beside the CSV names both folders.
+    let out = eval_runs(&["a", "b"], "ens_a_b.csv");
+    assert!(out.status.success(), "{}", stderr(&out));
+    let resolved = bnbrl::config::Config::load(
+        &dir.path()
+            .join("ens_a_b.configs/bnbrl_plus[ens:2]_standard_fov270.toml"),
+    )
+    .unwrap();
+    assert_eq!(
+        resolved.eval.networks,
+        [dir.path().join("a"), dir.path().join("b")]
+    );
+    // Networks of another architecture, or a folder that is not a run, are refused.
+    let out = eval_runs(&["a", "other/gst_hh_attn"], "x.csv");
+    fails_mentioning(
+        &out,
+        &["gst_hh_attn", "bnbrl_plus", "ensemble", "one architecture"],
+    );
+    let out = eval_runs(&["a", "/nonexistent/run"], "x.csv");
+    fails_mentioning(&out, &["/nonexistent/run", "config.toml"]);
+    assert!(!dir.path().join("x.csv").exists());
 }

@@ -4,7 +4,7 @@
 # into results/test_seeds/outcomes/<name>/), then pairs them episode by episode with
 # `bnbrl compare` (SR difference with its paired 95 % interval, exact McNemar p), one row each
 # in results/test_seeds/comparisons.csv. Run from the repository root after `cargo build
-# --release` (11 evaluations, two at a time; ≈ 18 min on 2 cores); `--pairs-only` skips the
+# --release` (13 evaluations, two at a time; ≈ 25 min on 2 cores); `--pairs-only` skips the
 # evaluations and pairs the outcome files already there.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -12,6 +12,11 @@ bin=target/release/bnbrl
 out=results/test_seeds/outcomes
 eval_job() { # name, model folder, extra eval arguments
   echo "$bin eval --checkpoint models/$2 ${*:3} --seeds 0-4 --threads 1 --quiet --outcomes $out/$1"
+}
+# The ensemble of the soup's three networks (their mean actions averaged): one eval, three folders.
+ens3="--checkpoint models/bnbrl_plus_fovmix270_26m --checkpoint models/bnbrl_plus_fovmix270_27m --checkpoint models/bnbrl_plus_fovmix270_28m"
+ens_job() { # name, extra eval arguments
+  echo "$bin eval $ens3 ${*:2} --seeds 0-4 --threads 1 --quiet --outcomes $out/$1"
 }
 if [ "${1:-}" != --pairs-only ]; then {
   eval_job 26m bnbrl_plus_fovmix270_26m --fov 270 --scenario blink
@@ -21,6 +26,8 @@ if [ "${1:-}" != --pairs-only ]; then {
   eval_job fov120_28m bnbrl_plus_fov120_28m --fov 120
   eval_job soup bnbrl_plus_fovmix270_soup --fov 270
   eval_job soup bnbrl_plus_fovmix270_soup --fov 120
+  ens_job ens3 --fov 270 --scenario blink
+  ens_job ens3 --fov 120
   eval_job 27m_best bnbrl_plus_fovmix270_27m/best --fov 270
   eval_job 27m_best bnbrl_plus_fovmix270_27m/best --fov 120
   eval_job gst_hh_attn_fovcur_blink_11m gst_hh_attn_fovcur_blink_11m --fov 270 --scenario blink
@@ -48,3 +55,8 @@ pair 26m/${b}_standard_fov120.csv fov120_28m/${b}_standard_fov120.csv
 # The parameter average of the 26.6M, 27.5M and 28.6M weights against the 26.6M model.
 pair 26m/${b}_standard_fov270.csv soup/${b}_standard_fov270.csv
 pair 26m/${b}_standard_fov120.csv soup/${b}_standard_fov120.csv
+# The same three networks as an ensemble (mean actions averaged) against the 26.6M model.
+pair 26m/${b}_standard_fov270.csv "ens3/${b}[ens:3]_standard_fov270.csv"
+pair 26m/${b}_blink_fov270.csv "ens3/${b}[ens:3]_blink_fov270.csv"
+pair 26m/${b}_standard_fov120.csv "ens3/${b}[ens:3]_standard_fov120.csv"
+pair "ens3/${b}[ens:3]_standard_fov270.csv" "ens3/${b}[ens:3]_blink_fov270.csv"

@@ -43,11 +43,14 @@ pub fn evaluation_weight_samples(config: &Config, model: &ActorCritic) -> Vec<We
 
 const EVAL_WEIGHTS_TAG: u64 = 0x6576_616c_7773;
 
-/// Runs episodes `0..episodes` whose seeds `seed_of(index)` gives.
+/// Runs episodes `0..episodes` whose seeds `seed_of(index)` gives, with the policy of one
+/// trained network, or with the ensemble of several (`models`, one architecture, in the
+/// observation settings of `config`): their mean actions averaged, each network under the
+/// configured weights ([`evaluation_weight_samples`], the same draws for each).
 pub fn evaluate_network(
     config: &Config,
     scenario: Scenario,
-    model: &ActorCritic,
+    models: &[ActorCritic],
     (episodes, seed_of): (usize, &(dyn Fn(usize) -> u64 + Sync)),
     progress: bool,
     record_dir: Option<&Path>,
@@ -59,8 +62,15 @@ pub fn evaluate_network(
         .map(|_| EpisodeRunner::new(config, scenario, record))
         .collect();
     let mut builder = builder_for(config, slots)?;
-    let mut agent = Agent::new(model.clone(), burn::prelude::Device::flex(), slots)
-        .with_weight_samples(evaluation_weight_samples(config, model));
+    let (first, others) = models
+        .split_first()
+        .ok_or_else(|| anyhow::anyhow!("no network to evaluate"))?;
+    let samples = models
+        .iter()
+        .map(|m| evaluation_weight_samples(config, m))
+        .collect();
+    let mut agent = Agent::new(first.clone(), burn::prelude::Device::flex(), slots)
+        .with_ensemble(others.to_vec(), samples);
     let mut obs = builder.observations(slots);
     let mut decision = Decision::default();
     // (episode index, seed) of each slot; None once the queue is empty.
@@ -178,7 +188,7 @@ mod tests {
         let results = evaluate_network(
             &c,
             Scenario::Standard,
-            &model,
+            std::slice::from_ref(&model),
             (100, &|i| super::super::test_episode_seed(0, i)),
             false,
             None,
@@ -227,7 +237,7 @@ mod tests {
                 evaluate_network(
                     &c,
                     Scenario::Blink,
-                    &model,
+                    std::slice::from_ref(&model),
                     (episodes, &|i| 1000 + i as u64),
                     false,
                     None,
@@ -260,7 +270,7 @@ mod tests {
         evaluate_network(
             &c,
             Scenario::Blink,
-            &model,
+            std::slice::from_ref(&model),
             (8, &|i| 77 + i as u64),
             false,
             Some(&rec),

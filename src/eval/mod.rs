@@ -33,8 +33,9 @@ pub struct EvalOptions<'a> {
     pub record_dir: Option<&'a Path>,
     /// Show a progress bar (on stderr, and only on a terminal).
     pub progress: bool,
-    /// The trained network, for learned policy kinds.
-    pub network: Option<&'a crate::policy::net::ActorCritic>,
+    /// The trained network for learned policy kinds; several make an ensemble (their mean
+    /// actions averaged). Empty for ORCA.
+    pub networks: &'a [crate::policy::net::ActorCritic],
 }
 
 /// Seed of test episode `index` for base seed `base`: the same scenario for every policy.
@@ -155,17 +156,16 @@ pub fn evaluate(
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     }
     let results = if config.policy.kind.is_learned() {
-        let model = opts.network.ok_or_else(|| {
-            anyhow::anyhow!(
-                "policy `{}` is a trained network: evaluate it with `bnbrl eval --checkpoint DIR` \
-                 (a folder written by `bnbrl train`)",
-                config.policy.kind.name()
-            )
-        })?;
+        anyhow::ensure!(
+            !opts.networks.is_empty(),
+            "policy `{}` is a trained network: evaluate it with `bnbrl eval --checkpoint DIR` \
+             (a folder written by `bnbrl train`)",
+            config.policy.kind.name()
+        );
         learned::evaluate_network(
             config,
             scenario,
-            model,
+            opts.networks,
             (pooled_episode_count(&config.eval), &|i| {
                 pooled_test_episode_seed(&config.eval, i)
             }),

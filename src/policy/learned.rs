@@ -1,6 +1,6 @@
 //! Acting with a learned actor-critic: one batched forward for all environments per step,
-//! recurrent state kept per environment, Gaussian action noise from a seeded generator, and
-//! the weight samples of Bayesian networks.
+//! recurrent state kept per environment, Gaussian action noise from a seeded generator, the
+//! weight samples of Bayesian networks, and ensembles of trained networks (evaluation).
 
 use burn::prelude::*;
 use rand::Rng;
@@ -27,8 +27,14 @@ pub struct Decision {
 /// A Bayesian network acts under weight samples: in training one sample per rollout (which
 /// the rollout keeps for the update); in evaluation the mean weights, or N samples run as N
 /// networks side by side, each with its own recurrent state, whose mean actions are averaged.
+/// An evaluation may also run several trained networks as one policy (an ensemble): every
+/// network under every one of its weight samples is a member, and the members' mean actions
+/// (and values) are averaged with equal weights.
 pub struct Agent {
+    /// The network training updates; an ensemble's first network.
     pub model: ActorCritic,
+    /// An ensemble's further networks (evaluation only).
+    others: Vec<ActorCritic>,
     device: Device,
     envs: usize,
     members: Vec<Member>,
@@ -42,9 +48,10 @@ struct MemberOutput {
     state: Vec<f32>,
 }
 
-/// One weight sample (none: the mean weights), uploaded once when it is set, and the
-/// `[E, S]` recurrent state it carries.
+/// One network (0: `model`, i: `others[i - 1]`) under one weight sample (none: the mean
+/// weights), uploaded once when it is set, and the `[E, S]` recurrent state it carries.
 struct Member {
+    network: usize,
     noise: Option<(WeightNoise, DeviceNoise)>,
     state: Vec<f32>,
 }
@@ -54,9 +61,11 @@ impl Agent {
         let s = model.state_dim();
         let mut agent = Agent {
             model,
+            others: Vec::new(),
             device,
             envs,
             members: vec![Member {
+                network: 0,
                 noise: None,
                 state: vec![0.0; envs * s],
             }],
@@ -68,32 +77,65 @@ impl Agent {
 
     /// Acts with these weight samples from now on, one network each, every recurrent state
     /// zero (evaluation's "sample" and "mc:N"). An empty list means the mean weights.
-    pub fn with_weight_samples(mut self, samples: Vec<WeightNoise>) -> Self {
-        let zeros = vec![0.0; self.envs * self.model.state_dim()];
-        let noises: Vec<Option<WeightNoise>> = if samples.is_empty() {
-            vec![None]
-        } else {
-            samples.into_iter().map(Some).collect()
-        };
-        self.members = noises
-            .into_iter()
-            .map(|n| Member {
-                noise: self.uploaded(n),
-                state: zeros.clone(),
-            })
-            .collect();
+    pub fn with_weight_samples(self, samples: Vec<WeightNoise>) -> Self {
+        self.with_ensemble(Vec::new(), vec![samples])
+    }
+
+    /// Acts as the ensemble of `model` and `others` from now on: network i (0: `model`) under
+    /// each of the weight samples `samples[i]` (empty: its mean weights) is one member, every
+    /// recurrent state zero. The log standard deviation stays `model`'s (evaluation acts
+    /// with the mean action; it only enters the reported log-probabilities).
+    pub fn with_ensemble(
+        mut self,
+        others: Vec<ActorCritic>,
+        samples: Vec<Vec<WeightNoise>>,
+    ) -> Self {
+        assert_eq!(
+            samples.len(),
+            others.len() + 1,
+            "one list of weight samples per network"
+        );
+        self.others = others;
+        let mut members = Vec::new();
+        for (network, network_samples) in samples.into_iter().enumerate() {
+            let noises: Vec<Option<WeightNoise>> = if network_samples.is_empty() {
+                vec![None]
+            } else {
+                network_samples.into_iter().map(Some).collect()
+            };
+            let state = vec![0.0; self.envs * self.network(network).state_dim()];
+            for noise in noises {
+                members.push(Member {
+                    network,
+                    noise: self.uploaded(network, noise),
+                    state: state.clone(),
+                });
+            }
+        }
+        self.members = members;
         self
+    }
+
+    fn network(&self, index: usize) -> &ActorCritic {
+        match index {
+            0 => &self.model,
+            i => &self.others[i - 1],
+        }
     }
 
     /// Sets the weight sample of a single-network agent (training), keeping its state.
     pub fn set_weight_noise(&mut self, noise: Option<WeightNoise>) {
         assert_eq!(self.members.len(), 1, "training acts with one network");
-        self.members[0].noise = self.uploaded(noise);
+        self.members[0].noise = self.uploaded(0, noise);
     }
 
-    fn uploaded(&self, noise: Option<WeightNoise>) -> Option<(WeightNoise, DeviceNoise)> {
+    fn uploaded(
+        &self,
+        network: usize,
+        noise: Option<WeightNoise>,
+    ) -> Option<(WeightNoise, DeviceNoise)> {
         noise.map(|n| {
-            let on_device = self.model.upload_noise(&n, &self.device);
+            let on_device = self.network(network).upload_noise(&n, &self.device);
             (n, on_device)
         })
     }
@@ -130,14 +172,13 @@ impl Agent {
         self.members
             .iter()
             .map(|m| {
+                let network = self.network(m.network);
                 let state = tensor(
                     m.state.clone(),
-                    [self.envs, self.model.state_dim()],
+                    [self.envs, network.state_dim()],
                     &self.device,
                 );
-                let out = self
-                    .model
-                    .forward(&input, state, m.noise.as_ref().map(|(_, d)| d));
+                let out = network.forward(&input, state, m.noise.as_ref().map(|(_, d)| d));
                 MemberOutput {
                     mean: out.mean.into_data().try_to_vec::<f32>().unwrap(),
                     value: out.value.into_data().try_to_vec::<f32>().unwrap(),
@@ -206,5 +247,104 @@ impl Agent {
     /// value of a timed-out episode's last observation).
     pub fn values(&self, obs: &Observations, keep: &[bool]) -> Vec<f32> {
         Self::average(&self.step(obs, keep), |o| &o.value)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{NetConfig, PolicyKind};
+
+    const ENVS: usize = 3;
+    const HUMANS: usize = 4;
+
+    fn network(kind: PolicyKind, seed: u64) -> ActorCritic {
+        crate::nn::seeded_init(
+            ActorCritic::new(
+                kind,
+                &NetConfig::default().widths(),
+                0.0,
+                -5.0,
+                HUMANS,
+                &Device::flex(),
+            ),
+            seed,
+        )
+    }
+
+    /// Observations whose every feature differs by step, environment and slot; every human
+    /// and belief slot present.
+    fn observations(kind: PolicyKind, step: usize) -> Observations {
+        let mut obs = Observations::new(ENVS, HUMANS, kind.uses_beliefs());
+        let wave = |v: &mut Vec<f32>, phase: usize| {
+            for (i, x) in v.iter_mut().enumerate() {
+                *x = ((i * 7 + phase * 13 + step * 29) as f32 * 0.37).sin();
+            }
+        };
+        wave(&mut obs.robot, 1);
+        wave(&mut obs.human, 2);
+        wave(&mut obs.id_position, 3);
+        wave(&mut obs.belief, 4);
+        for m in [&mut obs.mask, &mut obs.id_seen, &mut obs.belief_mask] {
+            m.fill(1.0);
+        }
+        obs
+    }
+
+    /// Mean actions and values of `agent` over three steps (the first one starting episodes).
+    fn run(agent: &mut Agent, kind: PolicyKind) -> Vec<Decision> {
+        (0..3)
+            .map(|step| {
+                let mut d = Decision::default();
+                agent.act(&observations(kind, step), &[step > 0; ENVS], None, &mut d);
+                d
+            })
+            .collect()
+    }
+
+    #[test]
+    fn an_ensemble_acts_with_the_mean_of_its_networks_each_on_its_own_recurrent_state() {
+        let device = Device::flex();
+        for kind in [PolicyKind::GstHhAttn, PolicyKind::BnbrlPlus] {
+            let (a, b) = (network(kind, 1), network(kind, 2));
+            let alone_a = run(&mut Agent::new(a.clone(), device.clone(), ENVS), kind);
+            let alone_b = run(&mut Agent::new(b.clone(), device.clone(), ENVS), kind);
+            let mut ensemble =
+                Agent::new(a, device.clone(), ENVS).with_ensemble(vec![b], vec![vec![], vec![]]);
+            let together = run(&mut ensemble, kind);
+            for (step, ((x, y), e)) in alone_a.iter().zip(&alone_b).zip(&together).enumerate() {
+                assert_ne!(x.actions, y.actions, "{kind:?}: two different networks");
+                for i in 0..e.actions.len() {
+                    let mean = 0.5 * (x.actions[i] + y.actions[i]);
+                    assert!(
+                        (e.actions[i] - mean).abs() < 1e-5,
+                        "{kind:?} step {step}: {} vs {mean}",
+                        e.actions[i]
+                    );
+                }
+                for i in 0..e.values.len() {
+                    let mean = 0.5 * (x.values[i] + y.values[i]);
+                    assert!((e.values[i] - mean).abs() < 1e-5, "{kind:?} step {step}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn an_ensemble_of_one_network_with_itself_acts_like_that_network() {
+        let kind = PolicyKind::BnbrlPlus;
+        let device = Device::flex();
+        let a = network(kind, 3);
+        let alone = run(&mut Agent::new(a.clone(), device.clone(), ENVS), kind);
+        let twice = run(
+            &mut Agent::new(a.clone(), device.clone(), ENVS)
+                .with_ensemble(vec![a], vec![vec![], vec![]]),
+            kind,
+        );
+        for (x, y) in alone.iter().zip(&twice) {
+            for (p, q) in x.actions.iter().zip(&y.actions) {
+                assert!((p - q).abs() < 1e-6, "{p} vs {q}");
+            }
+        }
     }
 }
