@@ -75,16 +75,11 @@ impl Agent {
         agent
     }
 
-    /// Acts with these weight samples from now on, one network each, every recurrent state
-    /// zero (evaluation's "sample" and "mc:N"). An empty list means the mean weights.
-    pub fn with_weight_samples(self, samples: Vec<WeightNoise>) -> Self {
-        self.with_ensemble(Vec::new(), vec![samples])
-    }
-
     /// Acts as the ensemble of `model` and `others` from now on: network i (0: `model`) under
     /// each of the weight samples `samples[i]` (empty: its mean weights) is one member, every
-    /// recurrent state zero. The log standard deviation stays `model`'s (evaluation acts
-    /// with the mean action; it only enters the reported log-probabilities).
+    /// recurrent state zero; one network with samples is evaluation's "sample" and "mc:N".
+    /// The log standard deviation stays `model`'s (evaluation acts with the mean action; it
+    /// only enters the reported log-probabilities).
     pub fn with_ensemble(
         mut self,
         others: Vec<ActorCritic>,
