@@ -361,9 +361,9 @@ fn ensure_one_architecture(
 }
 
 /// Loads the config file (or the defaults), applies the command-line overrides and validates
-/// the result once. A violation names the flag when a flag set the value. Also returns the
-/// folders of the networks to evaluate ([`network_dirs`]; recorded in `eval.networks`).
-pub fn resolve_eval_config(args: &EvalArgs) -> Result<(Config, Vec<PathBuf>)> {
+/// the result once. A violation names the flag when a flag set the value. The folders of the
+/// networks to evaluate ([`network_dirs`]) are the result's `eval.networks` (empty for ORCA).
+pub fn resolve_eval_config(args: &EvalArgs) -> Result<Config> {
     let (mut config, origin) = match &args.config {
         Some(path) => (Config::load(path)?, path.display().to_string()),
         None => (Config::default(), "built-in defaults".to_string()),
@@ -405,7 +405,7 @@ pub fn resolve_eval_config(args: &EvalArgs) -> Result<(Config, Vec<PathBuf>)> {
         }
         config.policy = run.policy;
         config.sim.human_count = run.sim.human_count;
-        config.eval.networks = networks.clone();
+        config.eval.networks = networks;
     }
     if let Some(w) = args.weights {
         config.policy.bayes.eval_weights = w;
@@ -439,7 +439,7 @@ pub fn resolve_eval_config(args: &EvalArgs) -> Result<(Config, Vec<PathBuf>)> {
         flags.push(("eval.threads", "--threads"));
     }
     validate_with_flags(&config, &origin, &flags)?;
-    Ok((config, networks))
+    Ok(config)
 }
 
 /// Validates a config whose values came from `origin` (a file or the defaults) and from
@@ -608,8 +608,10 @@ fn policy_label(config: &Config) -> String {
 }
 
 fn run_eval(args: &EvalArgs) -> Result<()> {
-    let (config, network_dirs) = resolve_eval_config(args)?;
-    let networks = network_dirs
+    let config = resolve_eval_config(args)?;
+    let networks = config
+        .eval
+        .networks
         .iter()
         .map(|dir| {
             crate::rl::train::load_model(
@@ -1047,7 +1049,7 @@ mod tests {
 
     #[test]
     fn flags_override_the_config_and_bad_flags_are_named() {
-        let (c, _) = resolve_eval_config(&parse(&[
+        let c = resolve_eval_config(&parse(&[
             "eval",
             "--policy",
             "orca",
@@ -1093,7 +1095,7 @@ mod tests {
         let a = run_folder(root.path(), "a", PolicyKind::BnbrlPlus, 20);
         let b = run_folder(root.path(), "b", PolicyKind::BnbrlPlus, 20);
         let (a_str, b_str) = (a.to_str().unwrap(), b.to_str().unwrap());
-        let (c, dirs) = resolve_eval_config(&parse(&[
+        let c = resolve_eval_config(&parse(&[
             "eval",
             "--checkpoint",
             a_str,
@@ -1101,8 +1103,7 @@ mod tests {
             b_str,
         ]))
         .unwrap();
-        assert_eq!(dirs, [a.clone(), b.clone()]);
-        assert_eq!(c.eval.networks, dirs);
+        assert_eq!(c.eval.networks, [a.clone(), b.clone()]);
         assert_eq!(policy_label(&c), "bnbrl_plus[ens:2]");
         // A config file's eval.networks stands for the flags; a flag replaces it.
         let file = root.path().join("e.toml");
@@ -1112,17 +1113,13 @@ mod tests {
         )
         .unwrap();
         let file = file.to_str().unwrap();
-        let (c, dirs) = resolve_eval_config(&parse(&["eval", "--config", file])).unwrap();
-        assert_eq!((dirs.len(), c.eval.networks.len()), (2, 2));
-        let (c, dirs) =
-            resolve_eval_config(&parse(&["eval", "--config", file, "--checkpoint", b_str]))
-                .unwrap();
-        assert_eq!(
-            (dirs, c.eval.networks.clone()),
-            (vec![b.clone()], vec![b.clone()])
-        );
+        let c = resolve_eval_config(&parse(&["eval", "--config", file])).unwrap();
+        assert_eq!(c.eval.networks, [a.clone(), b.clone()]);
+        let c = resolve_eval_config(&parse(&["eval", "--config", file, "--checkpoint", b_str]))
+            .unwrap();
+        assert_eq!(c.eval.networks, std::slice::from_ref(&b));
         assert_eq!(policy_label(&c), "bnbrl_plus");
-        let (c, _) = resolve_eval_config(&parse(&[
+        let c = resolve_eval_config(&parse(&[
             "eval",
             "--checkpoint",
             a_str,
@@ -1218,7 +1215,7 @@ mod tests {
             let err = parse_seed_range(bad).unwrap_err();
             assert!(err.contains(&format!("`{bad}`")), "{err}");
         }
-        let (c, _) =
+        let c =
             resolve_eval_config(&parse(&["eval", "--policy", "orca", "--seeds", "2-4"])).unwrap();
         assert_eq!((c.eval.seed, c.eval.seed_count), (2, 3));
         let err = resolve_eval_config(&parse(&["eval", "--policy", "orca", "--seeds", "0-1000"]))

@@ -841,15 +841,20 @@ fn average_and_ensemble_combine_networks_of_one_architecture() {
         ]);
         assert!(out.status.success(), "{run}: {}", stderr(&out));
     }
-    // `bnbrl eval` of the named runs (several: an ensemble) on 6 episodes.
-    let eval_runs = |runs: &[&str], csv: &str| {
-        let mut args = vec!["eval".to_string()];
+    // `bnbrl SUBCOMMAND --checkpoint RUN … REST…` for the named runs (absolute paths stay as
+    // they are).
+    let with_checkpoints = |subcommand: &str, runs: &[&str], rest: Vec<String>| {
+        let mut args = vec![subcommand.to_string()];
         for run in runs {
             args.extend(["--checkpoint".to_string(), path(run)]);
         }
-        args.extend(["--episodes", "6", "--quiet", "--csv"].map(String::from));
-        args.push(path(csv));
+        args.extend(rest);
         bnbrl(&args.iter().map(String::as_str).collect::<Vec<_>>())
+    };
+    // `bnbrl eval` of the named runs (several: an ensemble) on 6 episodes.
+    let eval_runs = |runs: &[&str], csv: &str| {
+        let rest = ["--episodes", "6", "--quiet", "--csv"].map(String::from);
+        with_checkpoints("eval", runs, [rest.to_vec(), vec![path(csv)]].concat())
     };
     let eval_row = |run: &str| {
         let csv = format!("{run}.csv");
@@ -857,14 +862,9 @@ fn average_and_ensemble_combine_networks_of_one_architecture() {
         assert!(out.status.success(), "{run}: {}", stderr(&out));
         csv_rows(&dir.path().join(&csv)).remove(0)
     };
-    // `bnbrl average` of the named runs (absolute paths stay as they are) into `out`.
+    // `bnbrl average` of the named runs into `out`.
     let average = |sources: &[&str], out: &str| {
-        let mut args = vec!["average".to_string()];
-        for source in sources {
-            args.extend(["--checkpoint".to_string(), path(source)]);
-        }
-        args.extend(["--out".to_string(), path(out)]);
-        bnbrl(&args.iter().map(String::as_str).collect::<Vec<_>>())
+        with_checkpoints("average", sources, vec!["--out".to_string(), path(out)])
     };
     // The mean of a network and itself is that network, bit for bit.
     let out = average(&["a", "a"], "a_a");
