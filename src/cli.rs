@@ -1095,14 +1095,8 @@ mod tests {
         let a = run_folder(root.path(), "a", PolicyKind::BnbrlPlus, 20);
         let b = run_folder(root.path(), "b", PolicyKind::BnbrlPlus, 20);
         let (a_str, b_str) = (a.to_str().unwrap(), b.to_str().unwrap());
-        let c = resolve_eval_config(&parse(&[
-            "eval",
-            "--checkpoint",
-            a_str,
-            "--checkpoint",
-            b_str,
-        ]))
-        .unwrap();
+        let both = ["eval", "--checkpoint", a_str, "--checkpoint", b_str];
+        let c = resolve_eval_config(&parse(&both)).unwrap();
         assert_eq!(c.eval.networks, [a.clone(), b.clone()]);
         assert_eq!(policy_label(&c), "bnbrl_plus[ens:2]");
         // A config file's eval.networks stands for the flags; a flag replaces it.
@@ -1119,16 +1113,7 @@ mod tests {
             .unwrap();
         assert_eq!(c.eval.networks, std::slice::from_ref(&b));
         assert_eq!(policy_label(&c), "bnbrl_plus");
-        let c = resolve_eval_config(&parse(&[
-            "eval",
-            "--checkpoint",
-            a_str,
-            "--checkpoint",
-            b_str,
-            "--weights",
-            "mc:4",
-        ]))
-        .unwrap();
+        let c = resolve_eval_config(&parse(&[&both[..], &["--weights", "mc:4"]].concat())).unwrap();
         assert_eq!(policy_label(&c), "bnbrl_plus[ens:2,mc:4]");
     }
 
