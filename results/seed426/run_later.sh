@@ -1,0 +1,46 @@
+#!/usr/bin/env bash
+# The second training seed continued along seed 425's later stages (5.6M -> 7M -> 9M -> 11M
+# steps: models/bnbrl_plus_seed426_fovcur_blink_11m, its 7M and 9M weights in stage4_7m/ and
+# stage5_9m/) against seed 425's 7M, 9M and 11M models, on the 2,500 pooled test episodes
+# (seeds 0-4) with per-episode outcomes, paired with `bnbrl compare` into
+# results/seed426/comparisons_later.csv. Run from the repository root after
+# `cargo build --release` (≈ 35 min on 2 cores; THREADS=2 runs each evaluation on 2 threads,
+# with the same outcomes). Parts may run alone: `run_later.sh seed425`,
+# `run_later.sh seed426`, `run_later.sh compare`; no argument runs all three.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+B=target/release/bnbrl
+O=results/seed426
+S=models/bnbrl_plus_seed426_fovcur_blink_11m
+STAGES=${STAGES:-7m 9m 11m}
+ev() { # name, then eval arguments
+  local name=$1; shift
+  local append=(); [ -f "$O/$name.csv" ] && append=(--append)
+  "$B" eval "$@" --seeds 0-4 --threads "${THREADS:-1}" --quiet --outcomes "$O/outcomes/$name" --csv "$O/$name.csv" "${append[@]}"
+}
+both() { # name, checkpoint: 270° standard and blink, then 120°
+  rm -f "$O/$1.csv"
+  ev "$1" --checkpoint "$2" --fov 270 --scenario blink
+  ev "$1" --checkpoint "$2" --fov 120
+}
+b=bnbrl_plus
+pair() { "$B" compare "$O/outcomes/$1" "$O/outcomes/$2" --csv $O/comparisons_later.csv; echo; }
+part=${1:-all}
+if [ "$part" = all ] || [ "$part" = seed425 ]; then
+  for m in $STAGES; do both seed425_$m models/bnbrl_plus_fovcur_blink_$m; done
+fi
+if [ "$part" = all ] || [ "$part" = seed426 ]; then
+  declare -A at=([7m]=$S/stage4_7m [9m]=$S/stage5_9m [11m]=$S)
+  for m in $STAGES; do both seed426_$m "${at[$m]}"; done
+fi
+if [ "$part" = all ] || [ "$part" = compare ]; then
+  rm -f $O/comparisons_later.csv
+  for m in $STAGES; do
+    for row in standard_fov270 blink_fov270 standard_fov120; do
+      pair seed426_$m/${b}_$row.csv seed425_$m/${b}_$row.csv
+    done
+    for s in 425 426; do
+      pair seed${s}_$m/${b}_standard_fov270.csv seed${s}_$m/${b}_blink_fov270.csv
+    done
+  done
+fi
