@@ -5,14 +5,9 @@
 # root after `cargo build --release` (≈ 20 min on 2 cores).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-B=target/release/bnbrl
-O=results/seed426
+source results/seed426/common.sh
+TABLE=comparisons.csv
 S=models/bnbrl_plus_seed426_fovcur_blink
-ev() { # name, then eval arguments
-  local name=$1; shift
-  local append=(); [ -f "$O/$name.csv" ] && append=(--append)
-  "$B" eval "$@" --seeds 0-4 --threads 1 --quiet --outcomes "$O/outcomes/$name" --csv "$O/$name.csv" "${append[@]}"
-}
 rm -f $O/seed42[56]_*m.csv $O/ens_seeds_5.6m.csv $O/comparisons.csv
 "$B" eval --checkpoint $S/stage1_360 --fov 270 --threads 1 --quiet --csv $O/seed426_2.5m_seed0.csv
 ev seed426_3.7m --checkpoint $S/stage2_270 --fov 270
@@ -22,8 +17,6 @@ ev seed426_5.6m --checkpoint $S --fov 120
 ev seed425_5.6m --checkpoint models/bnbrl_plus_fovcur_blink --fov 270 --scenario blink
 ev seed425_5.6m --checkpoint models/bnbrl_plus_fovcur_blink --fov 120
 ev ens_seeds_5.6m --checkpoint $S --checkpoint models/bnbrl_plus_fovcur_blink --fov 270
-b=bnbrl_plus
-pair() { "$B" compare "$O/outcomes/$1" "$O/outcomes/$2" --csv $O/comparisons.csv; echo; }
 pair seed426_3.7m/${b}_standard_fov270.csv seed425_3.7m/${b}_standard_fov270.csv
 pair seed426_5.6m/${b}_standard_fov270.csv seed425_5.6m/${b}_standard_fov270.csv
 pair seed426_5.6m/${b}_blink_fov270.csv seed425_5.6m/${b}_blink_fov270.csv

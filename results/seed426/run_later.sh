@@ -9,22 +9,15 @@
 # `run_later.sh seed426`, `run_later.sh compare`; no argument runs all three.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-B=target/release/bnbrl
-O=results/seed426
+source results/seed426/common.sh
+TABLE=comparisons_later.csv
 S=models/bnbrl_plus_seed426_fovcur_blink_11m
 STAGES=${STAGES:-7m 9m 11m}
-ev() { # name, then eval arguments
-  local name=$1; shift
-  local append=(); [ -f "$O/$name.csv" ] && append=(--append)
-  "$B" eval "$@" --seeds 0-4 --threads "${THREADS:-1}" --quiet --outcomes "$O/outcomes/$name" --csv "$O/$name.csv" "${append[@]}"
-}
 both() { # name, checkpoint: 270° standard and blink, then 120°
   rm -f "$O/$1.csv"
   ev "$1" --checkpoint "$2" --fov 270 --scenario blink
   ev "$1" --checkpoint "$2" --fov 120
 }
-b=bnbrl_plus
-pair() { "$B" compare "$O/outcomes/$1" "$O/outcomes/$2" --csv $O/comparisons_later.csv; echo; }
 part=${1:-all}
 if [ "$part" = all ] || [ "$part" = seed425 ]; then
   for m in $STAGES; do both seed425_$m models/bnbrl_plus_fovcur_blink_$m; done

@@ -1,0 +1,16 @@
+# Sourced by run.sh and run_later.sh (from the repository root): the binary, the output folder
+# and the two steps both scripts repeat.
+B=target/release/bnbrl
+O=results/seed426
+b=bnbrl_plus
+# ev NAME EVAL-ARGS…: pooled evaluation (test seeds 0-4) with per-episode outcomes into
+# $O/outcomes/NAME/, its rows appended to $O/NAME.csv once that exists. THREADS (default 1)
+# sets --threads; the outcomes do not depend on it.
+ev() {
+  local name=$1; shift
+  local append=(); [ -f "$O/$name.csv" ] && append=(--append)
+  "$B" eval "$@" --seeds 0-4 --threads "${THREADS:-1}" --quiet --outcomes "$O/outcomes/$name" --csv "$O/$name.csv" "${append[@]}"
+}
+# pair A B: `bnbrl compare` of two outcome files under $O/outcomes/, one row appended to
+# $O/$TABLE (each script sets TABLE to its comparisons file).
+pair() { "$B" compare "$O/outcomes/$1" "$O/outcomes/$2" --csv "$O/$TABLE"; echo; }
