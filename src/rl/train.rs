@@ -867,6 +867,26 @@ pub(crate) mod tests {
             .collect()
     }
 
+    /// Asserts that a run stopped and resumed (`split`) ends with the weights of the
+    /// uninterrupted one (`whole`), bit for bit; returns their fingerprint. Burnpack files carry
+    /// random parameter ids, so what the weights compute is compared, not the files.
+    fn assert_same_weights(whole: &Config, split: &Config, what: &str) -> Vec<f32> {
+        let a = fingerprint(whole, &whole.train.out_dir.join("model.bpk"));
+        let b = fingerprint(split, &split.train.out_dir.join("model.bpk"));
+        assert_eq!(a, b, "{what}: resumed weights differ");
+        a
+    }
+
+    /// Asserts that two runs wrote the same progress.csv beyond the wall-clock speed column.
+    fn assert_same_progress(whole: &Config, split: &Config, what: &str) {
+        let log = |c: &Config| progress_without_speed(&c.train.out_dir.join("progress.csv"));
+        assert_eq!(
+            log(whole),
+            log(split),
+            "{what}: the logs differ beyond the speed column"
+        );
+    }
+
     fn opts(resume: bool, max_updates: Option<usize>) -> TrainOptions<'static> {
         TrainOptions {
             progress: false,
@@ -964,17 +984,10 @@ pub(crate) mod tests {
             let split = tiny_config(&dir.path().join("split"), kind);
             assert_eq!(train(&split, opts(false, Some(1))).unwrap().updates, 1);
             assert_eq!(train(&split, opts(true, None)).unwrap().updates, 4);
-            // Burnpack files carry random parameter ids: compare what the weights compute.
-            let a = fingerprint(&whole, &dir.path().join("whole/model.bpk"));
-            let b = fingerprint(&split, &dir.path().join("split/model.bpk"));
-            assert_eq!(a, b, "{kind:?}: resumed weights differ");
+            let a = assert_same_weights(&whole, &split, &format!("{kind:?}"));
             let fresh = fingerprint(&whole, &dir.path().join("whole/checkpoint/model.bpk"));
             assert_eq!(a, fresh);
-            assert_eq!(
-                progress_without_speed(&dir.path().join("whole/progress.csv")),
-                progress_without_speed(&dir.path().join("split/progress.csv")),
-                "{kind:?}: the logs differ beyond the speed column"
-            );
+            assert_same_progress(&whole, &split, &format!("{kind:?}"));
         }
     }
 
@@ -997,9 +1010,7 @@ pub(crate) mod tests {
         let split = config("split");
         assert_eq!(train(&split, opts(false, Some(6))).unwrap().updates, 6);
         assert_eq!(train(&split, opts(true, None)).unwrap().updates, 12);
-        let a = fingerprint(&whole, &dir.path().join("whole/model.bpk"));
-        let b = fingerprint(&split, &dir.path().join("split/model.bpk"));
-        assert_eq!(a, b, "resumed weights differ");
+        assert_same_weights(&whole, &split, "GST predictor");
     }
 
     #[test]
@@ -1020,14 +1031,9 @@ pub(crate) mod tests {
             );
             assert_eq!(train(&split, opts(true, None)).unwrap().updates, 4);
             assert!(!ahead.exists(), "a finished run has no rollout ahead");
-            let a = fingerprint(&whole, &dir.path().join("whole/model.bpk"));
-            let b = fingerprint(&split, &dir.path().join("split/model.bpk"));
-            assert_eq!(a, b, "{kind:?}: resumed overlapped weights differ");
-            assert_eq!(
-                progress_without_speed(&dir.path().join("whole/progress.csv")),
-                progress_without_speed(&dir.path().join("split/progress.csv")),
-                "{kind:?}: the overlapped logs differ beyond the speed column"
-            );
+            let what = format!("{kind:?}, overlapped");
+            assert_same_weights(&whole, &split, &what);
+            assert_same_progress(&whole, &split, &what);
         }
     }
 
@@ -1097,8 +1103,7 @@ pub(crate) mod tests {
         let split = with_stage("split");
         train(&split, opts(false, Some(2))).unwrap();
         train(&split, opts(true, None)).unwrap();
-        let a = fingerprint(&whole, &dir.path().join("whole/model.bpk"));
-        assert_eq!(a, fingerprint(&split, &dir.path().join("split/model.bpk")));
+        let a = assert_same_weights(&whole, &split, "curriculum");
         let plain = tiny_config(&dir.path().join("plain"), PolicyKind::GstHhAttn);
         train(&plain, opts(false, None)).unwrap();
         assert_ne!(
