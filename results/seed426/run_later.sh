@@ -33,7 +33,7 @@ if [ "$part" = all ] || [ "$part" = seed426 ]; then
   for m in $STAGES; do both seed426_$m "${at[$m]}"; done
 fi
 if [ "$part" = all ] || [ "$part" = compare ]; then
-  rm -f $O/comparisons_later.csv
+  rm -f "$O/$TABLE"
   for m in $STAGES; do
     for row in standard_fov270 blink_fov270 standard_fov120; do
       pair seed426_$m/${b}_$row.csv seed425_$m/${b}_$row.csv
