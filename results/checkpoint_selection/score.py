@@ -2,7 +2,7 @@
 """Selection table: each candidate's SR on test seeds 5-8 at 270° (standard, blink) and 120°,
 its margins over the paper's 83 / 75 / 49 and the smallest one (the rule in README.md).
 Reads parts/<name>_fov{270,120}.csv, writes selection.csv. Run from this folder."""
-import csv, glob, os
+import csv, glob, math, os
 
 rows = {}
 for path in sorted(glob.glob("parts/*_fov270.csv")):
@@ -40,7 +40,6 @@ for x in out:
 
 # Do the candidates differ at all? Cochran's Q over the same 2,000 episodes (k candidates, one
 # success/failure each per episode); under "all candidates have the same SR" Q ~ chi2(k - 1).
-import math
 
 def chi2_sf(q, df):
     """P(chi2(df) > q): regularised upper incomplete gamma Q(df/2, q/2), by series/fraction."""

@@ -2,7 +2,9 @@
 # Evaluate candidate weights on test seeds 5-8 (2,000 episodes per setting; disjoint from the
 # reported seeds 0-4, from training and from validation): 270° standard and blink, and 120°.
 # Usage: THREADS=2 select.sh NAME=DIR [NAME=DIR ...]   (run from the repository root)
-# Appends one row per candidate and setting to results/checkpoint_selection/selection.csv.
+# Writes parts/NAME_fov270.csv (standard and blink rows) and parts/NAME_fov120.csv, the
+# per-episode outcomes into outcomes/NAME/, and appends each run's time to timings.txt;
+# score.py then builds selection.csv from parts/.
 set -euo pipefail
 B=${BNBRL:-target/release/bnbrl}
 T=${THREADS:-2}
