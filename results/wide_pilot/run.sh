@@ -15,7 +15,7 @@ export THREADS=2
 W=models/bnbrl_plus_wide_fovcur
 S426=models/bnbrl_plus_seed426_fovcur_blink/stage2_270
 rm -f $O/*.csv
-"$B" eval --checkpoint $W/stage1_360 --fov 270 --threads 2 --quiet --csv $O/wide_2.5m_seed0.csv
+"$B" eval --checkpoint $W/stage1_360 --fov 270 --threads "$THREADS" --quiet --csv $O/wide_2.5m_seed0.csv
 ev wide_3.7m --checkpoint $W --fov 270
 ev wide_3.7m --checkpoint $W --fov 120
 ev seed425_3.7m --checkpoint models/bnbrl_plus_fovcur --fov 120
