@@ -1,0 +1,32 @@
+#!/usr/bin/env bash
+# The one-schedule recipe (configs/bnbrl_plus_fovmix270_direct.toml, in progress in
+# models/bnbrl_plus_fovmix270_direct) against the thirteen-stage lineage at equal steps:
+# its weights at 7,008,000 and 9,004,800 steps (snap_7m/, snap_9m/) against seed 425's and
+# seed 426's 7M and 9M models (results/seed426/outcomes/, the same 2,500 pooled test episodes,
+# seeds 0-4, mean action and weights), paired with `bnbrl compare` into
+# results/fovmix270_direct/comparisons.csv. Run from the repository root after
+# `cargo build --release` (≈ 7 min on 2 cores).
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+source results/seed426/common.sh
+O=results/fovmix270_direct
+TABLE=comparisons.csv
+export THREADS=${THREADS:-2}
+D=models/bnbrl_plus_fovmix270_direct
+STAGES=${STAGES:-7m 9m}
+for m in $STAGES; do
+  rm -f $O/direct_$m.csv
+  ev direct_$m --checkpoint $D/snap_$m --fov 270 --scenario blink
+  ev direct_$m --checkpoint $D/snap_$m --fov 120
+done
+# The 13-stage lineage's outcomes are results/seed426's (same binary code, same episodes).
+C=results/seed426/outcomes
+rm -f $O/$TABLE
+for m in $STAGES; do
+  for row in standard_fov270 blink_fov270 standard_fov120; do
+    for s in 425 426; do
+      "$B" compare $O/outcomes/direct_$m/${b}_$row.csv $C/seed${s}_$m/${b}_$row.csv --csv $O/$TABLE; echo
+    done
+  done
+  pair direct_$m/${b}_standard_fov270.csv direct_$m/${b}_blink_fov270.csv
+done
