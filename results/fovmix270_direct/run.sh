@@ -14,11 +14,7 @@ TABLE=comparisons.csv
 export THREADS=${THREADS:-2}
 D=models/bnbrl_plus_fovmix270_direct
 STAGES=${STAGES:-7m 9m}
-for m in $STAGES; do
-  rm -f $O/direct_$m.csv
-  ev direct_$m --checkpoint $D/snap_$m --fov 270 --scenario blink
-  ev direct_$m --checkpoint $D/snap_$m --fov 120
-done
+for m in $STAGES; do both direct_$m $D/snap_$m; done
 # The 13-stage lineage's outcomes are results/seed426's (same binary code, same episodes).
 C=results/seed426/outcomes
 rm -f $O/$TABLE

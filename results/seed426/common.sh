@@ -1,5 +1,6 @@
-# Sourced by run.sh and run_later.sh (from the repository root): the binary, the output folder
-# and the two steps both scripts repeat.
+# Sourced (from the repository root) by run.sh and run_later.sh here and by
+# results/wide_pilot/run.sh and results/fovmix270_direct/run.sh, which set O to their own
+# folder: the binary, the output folder and the steps the scripts repeat.
 B=target/release/bnbrl
 O=results/seed426
 b=bnbrl_plus
@@ -10,6 +11,12 @@ ev() {
   local name=$1; shift
   local append=(); [ -f "$O/$name.csv" ] && append=(--append)
   "$B" eval "$@" --seeds 0-4 --threads "${THREADS:-1}" --quiet --outcomes "$O/outcomes/$name" --csv "$O/$name.csv" "${append[@]}"
+}
+# both NAME CHECKPOINT: `ev` at 270° standard and blink, then at 120°, into a fresh $O/NAME.csv.
+both() {
+  rm -f "$O/$1.csv"
+  ev "$1" --checkpoint "$2" --fov 270 --scenario blink
+  ev "$1" --checkpoint "$2" --fov 120
 }
 # pair A B: `bnbrl compare` of two outcome files under $O/outcomes/, one row appended to
 # $O/$TABLE (each script sets TABLE to its comparisons file).

@@ -22,11 +22,6 @@ S11=models/bnbrl_plus_seed426_fovcur_blink_11m
 S15=models/bnbrl_plus_seed426_fovcur_blink_15m
 S17=models/bnbrl_plus_seed426_fovcur_blink_17m
 STAGES=${STAGES:-7m 9m 11m 13m 15m 17m 20m 22m 24m 26m}
-both() { # name, checkpoint: 270° standard and blink, then 120°
-  rm -f "$O/$1.csv"
-  ev "$1" --checkpoint "$2" --fov 270 --scenario blink
-  ev "$1" --checkpoint "$2" --fov 120
-}
 part=${1:-all}
 if [ "$part" = all ] || [ "$part" = seed425 ]; then
   declare -A at425=([20m]=models/bnbrl_plus_fovmix270_20m [22m]=models/bnbrl_plus_fovmix270_22m
