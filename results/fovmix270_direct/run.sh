@@ -5,7 +5,10 @@
 # seed 426's 7M and 9M models (results/seed426/outcomes/, the same 2,500 pooled test episodes,
 # seeds 0-4, mean action and weights), paired with `bnbrl compare` into
 # results/fovmix270_direct/comparisons.csv. Run from the repository root after
-# `cargo build --release` (≈ 7 min on 2 cores).
+# `cargo build --release` (≈ 3.5 min per stage on 2 cores). STAGES picks the snapshots
+# (default: all of them); COMPARE_ONLY=1 skips the evaluations and rebuilds comparisons.csv
+# from the outcomes already under outcomes/ (for stages evaluated one at a time while the
+# run trained).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 source results/seed426/common.sh
@@ -13,8 +16,10 @@ O=results/fovmix270_direct
 TABLE=comparisons.csv
 export THREADS=${THREADS:-2}
 D=models/bnbrl_plus_fovmix270_direct
-STAGES=${STAGES:-7m 9m}
-for m in $STAGES; do both direct_$m $D/snap_$m; done
+STAGES=${STAGES:-7m 9m 11m}
+if [ "${COMPARE_ONLY:-0}" != 1 ]; then
+  for m in $STAGES; do both direct_$m $D/snap_$m; done
+fi
 # The 13-stage lineage's outcomes are results/seed426's (same binary code, same episodes).
 C=results/seed426/outcomes
 rm -f $O/$TABLE
