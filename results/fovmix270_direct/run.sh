@@ -10,7 +10,8 @@
 # `cargo build --release` (≈ 3.5 min per stage on 2 cores). STAGES picks the snapshots
 # (default: all of them); COMPARE_ONLY=1 skips the evaluations and rebuilds comparisons.csv
 # from the outcomes already under outcomes/ (for stages evaluated one at a time while the
-# run trained). SWEEP_STAGES (default 20m) also evaluates those snapshots at 150-240°.
+# run trained). SWEEP_STAGES (default 20m, whatever STAGES is; empty skips it) also evaluates
+# those snapshots at 150-240°.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 source results/seed426/common.sh
