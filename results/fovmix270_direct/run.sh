@@ -2,8 +2,8 @@
 # The one-schedule recipe (configs/bnbrl_plus_fovmix270_direct.toml, in progress in
 # models/bnbrl_plus_fovmix270_direct) against the thirteen-stage lineage at equal steps:
 # its checkpoint weights at 7,008,000, 9,004,800, 11,001,600, 12,998,400, 15,004,800,
-# 17,136,000, 19,996,800 and 22,396,800 steps (snap_7m/ … snap_22m/) against seed 425's and
-# seed 426's 7M … 22.4M models
+# 17,136,000, 19,996,800, 22,396,800 and 24,796,800 steps (snap_7m/ … snap_24m/) against
+# seed 425's and seed 426's 7M … 24.8M models
 # (results/seed426/outcomes/, the same 2,500 pooled test episodes,
 # seeds 0-4, mean action and weights), paired with `bnbrl compare` into
 # results/fovmix270_direct/comparisons.csv. Run from the repository root after
@@ -19,7 +19,7 @@ O=results/fovmix270_direct
 TABLE=comparisons.csv
 export THREADS=${THREADS:-2}
 D=models/bnbrl_plus_fovmix270_direct
-STAGES=${STAGES:-7m 9m 11m 13m 15m 17m 20m 22m}
+STAGES=${STAGES:-7m 9m 11m 13m 15m 17m 20m 22m 24m}
 if [ "${COMPARE_ONLY:-0}" != 1 ]; then
   for m in $STAGES; do both direct_$m $D/snap_$m; done
   # SWEEP_STAGES: snapshots also evaluated at the sweep's other FoVs (150-240°), into
