@@ -10,7 +10,7 @@
 # `cargo build --release` (≈ 3.5 min per stage on 2 cores). STAGES picks the snapshots
 # (default: all of them); COMPARE_ONLY=1 skips the evaluations and rebuilds comparisons.csv
 # from the outcomes already under outcomes/ (for stages evaluated one at a time while the
-# run trained). SWEEP_STAGES (default 20m, whatever STAGES is; empty skips it) also evaluates
+# run trained). SWEEP_STAGES (default 20m 24m, whatever STAGES is; empty skips it) also evaluates
 # those snapshots at 150-240°.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -24,7 +24,7 @@ if [ "${COMPARE_ONLY:-0}" != 1 ]; then
   for m in $STAGES; do both direct_$m $D/snap_$m; done
   # SWEEP_STAGES: snapshots also evaluated at the sweep's other FoVs (150-240°), into
   # $O/direct_<stage>_sweep.csv (not paired: the lineage has no outcomes there).
-  for m in ${SWEEP_STAGES-20m}; do
+  for m in ${SWEEP_STAGES-20m 24m}; do
     rm -f $O/direct_${m}_sweep.csv
     for f in 150 180 210 240; do ev direct_${m}_sweep --checkpoint $D/snap_$m --fov $f; done
   done
