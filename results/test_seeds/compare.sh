@@ -60,3 +60,14 @@ pair 26m/${b}_standard_fov270.csv "ens3/${b}[ens:3]_standard_fov270.csv"
 pair 26m/${b}_blink_fov270.csv "ens3/${b}[ens:3]_blink_fov270.csv"
 pair 26m/${b}_standard_fov120.csv "ens3/${b}[ens:3]_standard_fov120.csv"
 pair "ens3/${b}[ens:3]_standard_fov270.csv" "ens3/${b}[ens:3]_blink_fov270.csv"
+# The one-schedule run's final weights (recommended since 2026-12-21; evaluated with outcomes by
+# results/fovmix270_direct/run.sh, stage 26m, on these 2,500 episodes) against the best
+# baseline, what blink costs them, and against the 26.6M model.
+d=../../fovmix270_direct/outcomes/direct_26m
+pair $d/${b}_standard_fov270.csv gst_hh_attn_fovcur_blink_11m/${g}_standard_fov270.csv
+pair $d/${b}_blink_fov270.csv gst_hh_attn_fovcur_blink_11m/${g}_blink_fov270.csv
+pair $d/${b}_standard_fov120.csv gst_hh_attn_fovcur_blink_11m/${g}_standard_fov120.csv
+pair $d/${b}_standard_fov270.csv $d/${b}_blink_fov270.csv
+pair $d/${b}_standard_fov270.csv 26m/${b}_standard_fov270.csv
+pair $d/${b}_blink_fov270.csv 26m/${b}_blink_fov270.csv
+pair $d/${b}_standard_fov120.csv 26m/${b}_standard_fov120.csv
