@@ -3,7 +3,11 @@
 # one SVG each in results/figures/ (robot path, humans, FoV wedge, and the beliefs of the
 # belief-aided policies).
 #
-#   scripts/trajectories.sh [--episode I] [--fov DEG] [--policies "..."] [--at 0,20,40]
+#   scripts/trajectories.sh [--episode I] [--fov DEG] [--policies "..."] [--at 0,20,40] [--model-suffix S]
+#
+# --model-suffix S drives the learned policies with models/KIND$S instead of the shipped
+# models/KIND (as in scripts/fov_sweep.sh; e.g. _fovmix270_direct, our strongest BNBRL+), and
+# names their figures trajectory_KIND$S_….svg; ORCA has no model and keeps its name.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -11,13 +15,15 @@ episode=3
 fov=270
 policies="orca dsrnn gst_hh_attn bndnn bnbrl bnbrl_plus"
 at=""
+model_suffix=""
 while [ $# -gt 0 ]; do
   case "$1" in
     --episode) episode="$2"; shift 2 ;;
     --fov) fov="$2"; shift 2 ;;
     --policies) policies="$2"; shift 2 ;;
     --at) at="$2"; shift 2 ;;
-    -h|--help) sed -n '2,6p' "$0"; exit 0 ;;
+    --model-suffix) model_suffix="$2"; shift 2 ;;
+    -h|--help) sed -n '2,10p' "$0"; exit 0 ;;
     *) echo "unknown option: $1 (see --help)" >&2; exit 2 ;;
   esac
 done
@@ -27,10 +33,18 @@ bin=target/release/bnbrl
 mkdir -p results/figures
 # Recordings go to results/trajectories/ (not committed: this script remakes them).
 for policy in $policies; do
-  rec="results/trajectories/${policy}_fov${fov}"
-  "$bin" eval --policy "$policy" --fov "$fov" --episodes $((episode + 1)) --record "$rec" --quiet > /dev/null
+  model=(--policy "$policy") label=$policy
+  if [ -n "$model_suffix" ] && [ "$policy" != orca ]; then
+    if [ ! -d "models/$policy$model_suffix" ]; then
+      echo "--model-suffix $model_suffix: no models/$policy$model_suffix" >&2
+      exit 2
+    fi
+    model=(--checkpoint "models/$policy$model_suffix") label=$policy$model_suffix
+  fi
+  rec="results/trajectories/${label}_fov${fov}"
+  "$bin" eval "${model[@]}" --fov "$fov" --episodes $((episode + 1)) --record "$rec" --quiet > /dev/null
   name=$(printf 'episode_%04d.csv' "$episode")
-  args=("$rec/$name" --out "results/figures/trajectory_${policy}_fov${fov}_episode${episode}.svg")
+  args=("$rec/$name" --out "results/figures/trajectory_${label}_fov${fov}_episode${episode}.svg")
   [ -n "$at" ] && args+=(--at "$at")
   "$bin" render "${args[@]}"
 done
