@@ -545,6 +545,12 @@ fn run_train(args: &TrainArgs) -> Result<()> {
     )?;
     if outcome.interrupted {
         say!("interrupted: checkpoint written; continue with --resume");
+    } else if outcome.steps_this_run == 0 {
+        say!(
+            "nothing to train: {} is already at train.total_steps ({} steps); to train further, resume with --steps N above that",
+            outcome.out_dir.display(),
+            outcome.global_step
+        );
     }
     say!(
         "{} ({} parameters): {} updates, {} environment steps ({:.0} steps/s in this run), {:.1} s ({:.1} s over all runs); training SR over the last 100 episodes {}",

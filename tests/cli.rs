@@ -591,6 +591,18 @@ fn train_then_evaluate_the_checkpoint_through_the_binary() {
             assert!(header.lines().next().unwrap().contains(col), "{col}");
         }
         assert_eq!(csv_rows(&run.join("validation.csv")).len(), 2);
+        if kind == "dsrnn" {
+            // Resuming a finished run says so and trains nothing.
+            let c = config.to_str().unwrap();
+            let out = bnbrl(&["train", "--config", c, "--quiet", "--resume"]);
+            assert!(out.status.success(), "{}", stderr(&out));
+            assert!(
+                stdout(&out).contains("nothing to train"),
+                "{}",
+                stdout(&out)
+            );
+            assert_eq!(csv_rows(&run.join("progress.csv")).len(), 4);
+        }
         let csv_path = dir.path().join("eval.csv");
         let out = bnbrl(&[
             "eval",

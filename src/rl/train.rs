@@ -74,6 +74,9 @@ pub struct TrainOutcome {
     pub interrupted: bool,
     pub last_success_rate: Option<f64>,
     pub steps_per_s: f64,
+    /// Environment steps trained by this call: 0 when a resumed run had already reached
+    /// `train.total_steps`.
+    pub steps_this_run: u64,
     /// Training wall time of every run of this folder, resumed ones included (s).
     pub total_training_s: f64,
     /// Where this run's wall time went.
@@ -793,6 +796,7 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
         interrupted,
         last_success_rate: last_sr,
         steps_per_s: (state.global_step - steps_at_start) as f64 / elapsed.max(1e-9),
+        steps_this_run: state.global_step - steps_at_start,
     })
 }
 
@@ -978,6 +982,7 @@ pub(crate) mod tests {
             let whole = tiny_config(&dir.path().join("whole"), kind);
             let out = train(&whole, opts(false, None)).unwrap();
             assert_eq!(out.updates, 4);
+            assert_eq!(out.steps_this_run, out.global_step);
 
             // Stopped after one update, in mid-episode with beliefs formed (bnbrl_plus): the
             // observation state must be saved, a replay of the episode does not rebuild it.
@@ -988,6 +993,11 @@ pub(crate) mod tests {
             let fresh = fingerprint(&whole, &dir.path().join("whole/checkpoint/model.bpk"));
             assert_eq!(a, fresh);
             assert_same_progress(&whole, &split, &format!("{kind:?}"));
+
+            // Resuming a finished run trains nothing and leaves its weights as they were.
+            let again = train(&whole, opts(true, None)).unwrap();
+            assert_eq!((again.updates, again.steps_this_run), (4, 0));
+            assert_eq!(fingerprint(&whole, &dir.path().join("whole/model.bpk")), a);
         }
     }
 
