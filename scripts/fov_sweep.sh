@@ -83,16 +83,7 @@ if [ "$outcomes" = 1 ]; then
   blink_outcomes=" --outcomes ${out%.csv}.outcomes/blink"
 fi
 
-learned() { [ "$1" != orca ]; }
-
-# The eval arguments naming a policy's model: the shipped models/KIND, or models/KIND$suffix.
-model() {
-  if learned "$1" && [ -n "$model_suffix" ]; then
-    echo "--checkpoint models/$1$model_suffix"
-  else
-    echo "--policy $1"
-  fi
-}
+source scripts/models.sh
 
 # The commands of every independent job, one per line.
 job_commands() {
@@ -106,11 +97,11 @@ job_commands() {
         # Resumes a run that was stopped, so a rescheduled job continues where it left off.
         echo "if [ -f $run/checkpoint/state.bin ]; then $train --resume; else $train; fi && $bin eval --checkpoint $run --fov $fov $test_set$standard_outcomes --threads $threads --quiet --csv $parts/${policy}_fov${fov}.csv"
       else
-        echo "$bin eval $(model "$policy") --fov $fov $test_set$standard_outcomes --threads $threads --quiet --csv $parts/${policy}_fov${fov}.csv"
+        echo "$bin eval $(model_args "$policy" "$model_suffix") --fov $fov $test_set$standard_outcomes --threads $threads --quiet --csv $parts/${policy}_fov${fov}.csv"
       fi
     done
     if [ "$blink" = 1 ]; then
-      echo "$bin eval $(model "$policy") --fov 270 --scenario blink $test_set$blink_outcomes --threads $threads --quiet --csv $parts/${policy}_blink.csv"
+      echo "$bin eval $(model_args "$policy" "$model_suffix") --fov 270 --scenario blink $test_set$blink_outcomes --threads $threads --quiet --csv $parts/${policy}_blink.csv"
     fi
   done
 }
@@ -159,14 +150,8 @@ merge() {
   fi
 }
 
-if [ -n "$model_suffix" ]; then
-  for policy in $policies; do
-    if learned "$policy" && [ ! -d "models/$policy$model_suffix" ]; then
-      echo "--model-suffix $model_suffix: no models/$policy$model_suffix" >&2
-      exit 2
-    fi
-  done
-fi
+# shellcheck disable=SC2086 # the policy list splits on spaces
+check_model_suffix "$model_suffix" $policies
 
 case "$mode" in
   list) job_commands; exit 0 ;;

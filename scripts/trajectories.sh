@@ -28,21 +28,19 @@ while [ $# -gt 0 ]; do
   esac
 done
 
+source scripts/models.sh
+# shellcheck disable=SC2086 # the policy list splits on spaces
+check_model_suffix "$model_suffix" $policies
 cargo build --release --quiet
 bin=target/release/bnbrl
 mkdir -p results/figures
 # Recordings go to results/trajectories/ (not committed: this script remakes them).
 for policy in $policies; do
-  model=(--policy "$policy") label=$policy
-  if [ -n "$model_suffix" ] && [ "$policy" != orca ]; then
-    if [ ! -d "models/$policy$model_suffix" ]; then
-      echo "--model-suffix $model_suffix: no models/$policy$model_suffix" >&2
-      exit 2
-    fi
-    model=(--checkpoint "models/$policy$model_suffix") label=$policy$model_suffix
-  fi
+  label=$policy
+  learned "$policy" && label=$policy$model_suffix
   rec="results/trajectories/${label}_fov${fov}"
-  "$bin" eval "${model[@]}" --fov "$fov" --episodes $((episode + 1)) --record "$rec" --quiet > /dev/null
+  # shellcheck disable=SC2046 # model_args is two words
+  "$bin" eval $(model_args "$policy" "$model_suffix") --fov "$fov" --episodes $((episode + 1)) --record "$rec" --quiet > /dev/null
   name=$(printf 'episode_%04d.csv' "$episode")
   args=("$rec/$name" --out "results/figures/trajectory_${label}_fov${fov}_episode${episode}.svg")
   [ -n "$at" ] && args+=(--at "$at")
