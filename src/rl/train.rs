@@ -786,6 +786,7 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
     profile.simulator_s = envs.sim_seconds;
     profile.predictor_s = envs.predictor_seconds;
     profile.total_s = elapsed;
+    let steps_this_run = state.global_step - steps_at_start;
     Ok(TrainOutcome {
         total_training_s: state.elapsed_s,
         parameters: model.num_params(),
@@ -795,8 +796,8 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
         global_step: state.global_step,
         interrupted,
         last_success_rate: last_sr,
-        steps_per_s: (state.global_step - steps_at_start) as f64 / elapsed.max(1e-9),
-        steps_this_run: state.global_step - steps_at_start,
+        steps_per_s: steps_this_run as f64 / elapsed.max(1e-9),
+        steps_this_run,
     })
 }
 
