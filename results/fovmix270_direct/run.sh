@@ -11,8 +11,8 @@
 # `cargo build --release` (≈ 3.5 min per stage on 2 cores). STAGES picks the snapshots
 # (default: all of them); COMPARE_ONLY=1 skips the evaluations and rebuilds comparisons.csv
 # from the outcomes already under outcomes/ (for stages evaluated one at a time while the
-# run trained). SWEEP_STAGES (default 20m 24m 26m, whatever STAGES is; empty skips it) also evaluates
-# those snapshots at 150-240°.
+# run trained). SWEEP_STAGES (default: those of 20m 24m 26m that STAGES holds; empty skips it)
+# also evaluates those snapshots at 150-240°.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 source results/seed426/common.sh
@@ -27,7 +27,9 @@ if [ "${COMPARE_ONLY:-0}" != 1 ]; then
   for m in $STAGES; do both direct_$m "$(weights $m)"; done
   # SWEEP_STAGES: snapshots also evaluated at the sweep's other FoVs (150-240°), into
   # $O/direct_<stage>_sweep.csv (not paired: the lineage has no outcomes there).
-  for m in ${SWEEP_STAGES-20m 24m 26m}; do
+  swept=""
+  for m in $STAGES; do case $m in 20m | 24m | 26m) swept+=" $m" ;; esac; done
+  for m in ${SWEEP_STAGES-$swept}; do
     rm -f $O/direct_${m}_sweep.csv
     for f in 150 180 210 240; do ev direct_${m}_sweep --checkpoint "$(weights $m)" --fov $f; done
   done
