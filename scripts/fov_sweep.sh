@@ -18,8 +18,9 @@
 #     --jobs N            evaluations run in parallel (default: number of cores)
 #     --blink             also write the blink table
 #     --out CSV           sweep CSV (default results/fov_sweep.csv); the blink CSV goes beside it
-#     --train-per-fov     first train one model per learned policy and FoV (runs/sweep/KIND_fovF,
-#                         --steps N each, default the config's train.total_steps), then evaluate those
+#     --train-per-fov     first train one model per learned policy and FoV (runs/sweep/KIND_fovF:
+#                         the config's base settings without its recipe stages, --steps N each,
+#                         default 2500000), then evaluate those
 #     --steps N           training steps per model with --train-per-fov
 #     --model-suffix S    evaluate models/KIND$S instead of models/KIND (e.g. _fovcur, the
 #                         FoV-curriculum models); write such a sweep to its own --out
@@ -41,7 +42,7 @@ fovs="270 240 210 180 150 120"
 jobs=$(nproc 2>/dev/null || echo 2)
 blink=0
 train_per_fov=0
-steps=""
+steps=2500000
 model_suffix=""
 mode=run
 while [ $# -gt 0 ]; do
@@ -92,8 +93,7 @@ job_commands() {
       local net=()
       if learned "$policy" && [ "$train_per_fov" = 1 ]; then
         local run="runs/sweep/${policy}_fov${fov}"
-        local train="$bin train --config configs/$policy.toml --fov $fov --out $run --quiet"
-        [ -n "$steps" ] && train="$train --steps $steps"
+        local train="$bin train --config configs/$policy.toml --set train.stages=[] --fov $fov --steps $steps --out $run --quiet"
         # Resumes a run that was stopped, so a rescheduled job continues where it left off.
         echo "if [ -f $run/checkpoint/state.bin ]; then $train --resume; else $train; fi && $bin eval --checkpoint $run --fov $fov $test_set$standard_outcomes --threads $threads --quiet --csv $parts/${policy}_fov${fov}.csv"
       else

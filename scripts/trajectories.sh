@@ -6,7 +6,7 @@
 #   scripts/trajectories.sh [--episode I] [--fov DEG] [--policies "..."] [--at 0,20,40] [--model-suffix S]
 #
 # --model-suffix S drives the learned policies with models/KIND$S instead of the shipped
-# models/KIND (as in scripts/fov_sweep.sh; e.g. _fovmix270_direct, our strongest BNBRL+), and
+# models/KIND (as in scripts/fov_sweep.sh; e.g. a folder of your own), and
 # names their figures trajectory_KIND$S_….svg; ORCA has no model and keeps its name.
 set -euo pipefail
 cd "$(dirname "$0")/.."

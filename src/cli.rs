@@ -296,10 +296,10 @@ pub fn run() -> Result<()> {
     }
 }
 
-/// Where the shipped trained model of `kind` lives (relative to the working directory, like
-/// the GST weights).
+/// Where the shipped trained model of `kind` lives: `models/KIND` under `$BNBRL_HOME` (or the
+/// source folder the binary was built from), whatever the working directory.
 pub fn shipped_model_dir(kind: PolicyKind) -> PathBuf {
-    Path::new("models").join(kind.name())
+    crate::files::home().join("models").join(kind.name())
 }
 
 /// The network folders an evaluation uses: the `--checkpoint`s, else the config file's
@@ -324,9 +324,9 @@ fn network_dirs(args: &EvalArgs, file: Option<&Config>) -> Result<Vec<PathBuf>> 
     let dir = shipped_model_dir(kind);
     anyhow::ensure!(
         dir.join("config.toml").exists(),
-        "policy `{}` is a trained network and no shipped model is at {} (run from the \
-         repository root): evaluate a run of yours with `--checkpoint DIR` (a folder written by \
-         `bnbrl train`), or pick `--policy orca`",
+        "policy `{}` is a trained network and no shipped model is at {} (set BNBRL_HOME to \
+         the folder holding models/): evaluate a run of yours with `--checkpoint DIR` (a \
+         folder written by `bnbrl train`), or pick `--policy orca`",
         kind.name(),
         dir.display()
     );
@@ -489,10 +489,18 @@ pub fn resolve_train_config(args: &TrainArgs) -> Result<Config> {
         config.train.seed = seed;
     }
     if let Some(steps) = args.steps {
-        config.train.total_steps = steps;
+        config.set_total_steps(steps);
         flags.push(("train.total_steps", "--steps"));
     }
     if let Some(fov) = args.fov {
+        anyhow::ensure!(
+            config.train.stages.is_empty(),
+            "--fov {fov}: {} is a recipe of {} stages, each with its own FoV \
+             (train.stages[i].fov_deg); change the FoV of a stage in the file, or run one stage \
+             with `--set train.stages=[] --fov {fov}`",
+            args.config.display(),
+            config.train.stages.len()
+        );
         config.sensor.fov_deg = fov;
         flags.push(("sensor.fov_deg", "--fov"));
     }
@@ -514,12 +522,12 @@ pub fn resolve_train_config(args: &TrainArgs) -> Result<Config> {
 fn run_train(args: &TrainArgs) -> Result<()> {
     let config = resolve_train_config(args)?;
     let base = config.train.seed;
-    let mut validate = |model: &crate::policy::net::ActorCritic| {
+    let mut validate = |stage: &Config, model: &crate::policy::net::ActorCritic| {
         let results = eval::learned::evaluate_network(
-            &config,
+            stage,
             Scenario::Standard,
             std::slice::from_ref(model),
-            (config.train.eval_episodes, &|i| {
+            (stage.train.eval_episodes, &|i| {
                 eval::validation_episode_seed(base, i)
             }),
             false,
@@ -543,7 +551,12 @@ fn run_train(args: &TrainArgs) -> Result<()> {
             validate: Some(&mut validate),
         },
     )?;
-    if outcome.interrupted {
+    if outcome.interrupted && outcome.stage.count > 1 {
+        say!(
+            "interrupted in stage {}: checkpoint written; continue with --resume",
+            outcome.stage.describe()
+        );
+    } else if outcome.interrupted {
         say!("interrupted: checkpoint written; continue with --resume");
     } else if outcome.steps_this_run == 0 {
         say!(

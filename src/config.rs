@@ -1,13 +1,16 @@
 //! Run configuration: plain serde structs read from TOML, with defaults for every key, unknown
 //! keys rejected, and every value range-checked once after loading (and after CLI overrides).
 //!
-//! Defaults are the values of `../shared/SPEC.md` (the reference implementation's settings where
+//! Defaults are the values of `docs/design.md` (the reference implementation's settings where
 //! the SPEC marks them *(ref)*). `Config::default()` is what `configs/default.toml` spells out.
 
 use std::fmt;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
+
+mod stages;
+pub use stages::{StageInfo, TrainStage};
 
 /// Everything a run needs. Each section has its own defaults, so a TOML file only lists what it
 /// changes.
@@ -645,6 +648,11 @@ pub struct TrainConfig {
     /// range of FoVs meets the narrow blind spots it is evaluated on. Validation keeps
     /// `sensor.fov_deg`.
     pub env_fovs_deg: Vec<f64>,
+    /// A training recipe (`[[train.stages]]`, empty by default = one stage with the settings
+    /// above): see [`TrainStage`]. With stages, `total_steps` must equal the last stage's
+    /// `until_step`.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub stages: Vec<TrainStage>,
 }
 
 /// One stage of [`TrainConfig::curriculum`] (a `[[train.curriculum]]` table).
@@ -703,6 +711,7 @@ impl Default for TrainConfig {
             curriculum: Vec::new(),
             blink_envs: 0,
             env_fovs_deg: Vec::new(),
+            stages: Vec::new(),
         }
     }
 }
@@ -801,7 +810,9 @@ pub enum PredictorKind {
 #[serde(default, deny_unknown_fields)]
 pub struct PredictorConfig {
     pub kind: PredictorKind,
-    /// GST weights (burnpack), relative to the working directory.
+    /// GST weights (burnpack). A relative path that does not exist from the working directory
+    /// is looked up under `$BNBRL_HOME` (default: the source folder the binary was built
+    /// from).
     pub weights: PathBuf,
     /// Per-step standard deviation (m) the constant-velocity baseline reports, for its NLL.
     pub const_vel_sigma: f32,
@@ -1042,7 +1053,7 @@ pub enum ConfigError {
     #[error("{origin}: {key} = {value} is out of range; allowed: {allowed}")]
     OutOfRange {
         origin: String,
-        key: &'static str,
+        key: String,
         value: String,
         allowed: String,
     },
@@ -1051,7 +1062,7 @@ pub enum ConfigError {
 /// A range violation before the origin (file or flag) is known.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RangeViolation {
-    pub key: &'static str,
+    pub key: String,
     pub value: String,
     pub allowed: String,
 }
@@ -1086,7 +1097,7 @@ impl Checker {
     fn fail(&mut self, key: &'static str, value: String, allowed: String) {
         if self.first.is_none() {
             self.first = Some(RangeViolation {
-                key,
+                key: key.to_string(),
                 value,
                 allowed,
             });
@@ -1490,7 +1501,7 @@ impl Config {
         }
         match c.first {
             Some(v) => Err(v),
-            None => Ok(()),
+            None => self.validate_stages(),
         }
     }
 }

@@ -1,9 +1,29 @@
 //! File writing shared by every command: parent folders created on demand, and whole-file
 //! writes that never leave a half-written file behind (temporary file, then rename).
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
+
+/// The folder that holds the shipped files (`models/`, the GST weights): `$BNBRL_HOME`, or
+/// else the source folder the binary was built from, so an installed binary run from any
+/// folder still finds them.
+pub fn home() -> PathBuf {
+    std::env::var_os("BNBRL_HOME")
+        .filter(|v| !v.is_empty())
+        .map_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")), PathBuf::from)
+}
+
+/// A shipped file named by a relative path (`models/gst/model.bpk`): the path as given when
+/// it exists from the working directory (or is absolute), else the same path under
+/// [`home`].
+pub fn shipped(path: &Path) -> PathBuf {
+    if path.is_absolute() || path.exists() {
+        path.to_path_buf()
+    } else {
+        home().join(path)
+    }
+}
 
 /// Creates the folder that will hold `path`, if it names one.
 pub fn ensure_parent_dir(path: &Path) -> Result<()> {

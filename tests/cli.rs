@@ -663,9 +663,10 @@ fn train_then_evaluate_the_checkpoint_through_the_binary() {
     let out = Command::new(env!("CARGO_BIN_EXE_bnbrl"))
         .args(["eval", "--policy", "dsrnn", "--quiet"])
         .current_dir(elsewhere.path())
+        .env("BNBRL_HOME", elsewhere.path())
         .output()
         .unwrap();
-    fails_mentioning(&out, &["models/dsrnn", "--checkpoint"]);
+    fails_mentioning(&out, &["models/dsrnn", "BNBRL_HOME", "--checkpoint"]);
     // Resuming a folder without a checkpoint is a clear error too.
     let config = tiny_train_config(&dir.path().join("fresh"), "dsrnn");
     let out = bnbrl(&[
@@ -948,4 +949,81 @@ fn average_and_ensemble_combine_networks_of_one_architecture() {
     let out = eval_runs(&["a", "/nonexistent/run"], "x.csv");
     fails_mentioning(&out, &["/nonexistent/run", "config.toml"]);
     assert!(!dir.path().join("x.csv").exists());
+}
+
+/// The shipped models and GST weights are found from any working directory: under
+/// `$BNBRL_HOME` when it is set, else in the folder the binary was built from.
+#[test]
+fn shipped_models_are_found_from_any_folder() {
+    let elsewhere = tempfile::tempdir().unwrap();
+    let root = env!("CARGO_MANIFEST_DIR");
+    let run = |home: Option<&str>| {
+        let csv = elsewhere.path().join(format!("{}.csv", home.is_some()));
+        let mut command = Command::new(env!("CARGO_BIN_EXE_bnbrl"));
+        command
+            .args([
+                "eval",
+                "--policy",
+                "gst_hh_attn",
+                "--episodes",
+                "3",
+                "--quiet",
+            ])
+            .args(["--csv", csv.to_str().unwrap()])
+            .current_dir(elsewhere.path())
+            .env_remove("BNBRL_HOME");
+        if let Some(home) = home {
+            command.env("BNBRL_HOME", home);
+        }
+        let out = command.output().unwrap();
+        assert!(out.status.success(), "{}", stderr(&out));
+        csv_rows(&csv)
+    };
+    let built_from = run(None);
+    assert_eq!(built_from.len(), 1);
+    assert_eq!(built_from, run(Some(root)));
+}
+
+/// A recipe runs every stage in one invocation; `--steps` moves its end, `--fov` is refused
+/// with the reason, and a stage that does not fit names the file and the stage.
+#[test]
+fn a_recipe_trains_its_stages_in_one_command() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = tiny_train_config(dir.path(), "gst_hh_attn");
+    let base = std::fs::read_to_string(&config).unwrap();
+    // 32 steps per update: stages of 2, 1 and 1 updates.
+    let recipe = base
+        + "[[train.stages]]\nname = \"wide\"\nuntil_step = 64\nfov_deg = 360.0\n\
+           [[train.stages]]\nuntil_step = 96\nfov_deg = 270.0\nblink_envs = 2\n\
+           [[train.stages]]\nname = \"last\"\nuntil_step = 128\nlr = 3e-4\n";
+    std::fs::write(&config, &recipe).unwrap();
+    let path = config.to_str().unwrap();
+    let out = bnbrl(&["train", "--config", path, "--quiet"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(stdout(&out).contains(" 4 updates"), "{}", stdout(&out));
+    let run = dir.path().join("gst_hh_attn");
+    let stages: Vec<String> = csv_rows(&run.join("progress.csv"))
+        .iter()
+        .map(|r| r.iter().next_back().unwrap().to_string())
+        .collect();
+    assert_eq!(stages, ["wide", "wide", "2", "last"]);
+    assert!(run.join("recipe.toml").exists());
+    assert!(run.join("config_until_update_2.toml").exists());
+
+    // --steps moves the last stage: two more updates on a resume.
+    let out = bnbrl(&[
+        "train", "--config", path, "--resume", "--steps", "192", "--quiet",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert_eq!(csv_rows(&run.join("progress.csv")).len(), 6);
+
+    let out = bnbrl(&["train", "--config", path, "--fov", "120", "--quiet"]);
+    fails_mentioning(&out, &["--fov 120", "3 stages", "train.stages=[]"]);
+    let bad = recipe.replace("blink_envs = 2", "blink_envs = 17");
+    std::fs::write(&config, bad).unwrap();
+    let out = bnbrl(&["train", "--config", path, "--quiet"]);
+    fails_mentioning(
+        &out,
+        &[path, "train.stages[1] (stage 2)", "train.blink_envs = 17"],
+    );
 }

@@ -895,7 +895,8 @@ impl StepMemory {
 impl GstPredictor {
     pub fn load(config: &PredictorConfig) -> Result<Self> {
         let device = cpu_device();
-        let model = load_model(&config.gst, &config.weights, &device)?.valid();
+        let weights = crate::files::shipped(&config.weights);
+        let model = load_model(&config.gst, &weights, &device)?.valid();
         Ok(GstPredictor::from_model(model, device).with_parts(config.parallel_parts))
     }
 

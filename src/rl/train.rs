@@ -33,7 +33,7 @@ use serde::{Deserialize, Serialize};
 
 use super::envs::{EnvSnapshot, EpisodeEnd, TrainEnvs};
 use super::ppo::{self, Rollout, UpdateStats};
-use crate::config::{Config, GradClip};
+use crate::config::{Config, GradClip, StageInfo};
 use crate::policy::learned::Agent;
 use crate::policy::net::ActorCritic;
 use crate::sim::Outcome;
@@ -54,9 +54,9 @@ pub struct Validation {
     pub nav_time_s: Option<f64>,
 }
 
-/// Evaluates a snapshot of the network (provided by the caller, so that training does not
-/// depend on the evaluation module).
-pub type Validator<'a> = dyn FnMut(&ActorCritic) -> Result<Validation> + 'a;
+/// Evaluates a snapshot of the network under the config of the stage being trained (provided
+/// by the caller, so that training does not depend on the evaluation module).
+pub type Validator<'a> = dyn FnMut(&Config, &ActorCritic) -> Result<Validation> + 'a;
 
 pub struct TrainOptions<'a> {
     pub progress: bool,
@@ -77,11 +77,15 @@ pub struct TrainOutcome {
     /// Environment steps trained by this call: 0 when a resumed run had already reached
     /// `train.total_steps`.
     pub steps_this_run: u64,
+    /// PPO updates trained by this call.
+    pub updates_this_run: usize,
     /// Training wall time of every run of this folder, resumed ones included (s).
     pub total_training_s: f64,
     /// Where this run's wall time went.
     pub profile: Profile,
     pub parameters: usize,
+    /// The stage of the recipe the run ended in (its only stage without `[[train.stages]]`).
+    pub stage: StageInfo,
 }
 
 /// Wall time of this run by phase (s).
@@ -96,6 +100,19 @@ pub struct Profile {
     /// PPO updates (forward, backward, Adam).
     pub update_s: f64,
     pub total_s: f64,
+}
+
+impl Profile {
+    /// Both runs' times added phase by phase.
+    fn plus(&self, other: &Profile) -> Profile {
+        Profile {
+            simulator_s: self.simulator_s + other.simulator_s,
+            predictor_s: self.predictor_s + other.predictor_s,
+            acting_s: self.acting_s + other.acting_s,
+            update_s: self.update_s + other.update_s,
+            total_s: self.total_s + other.total_s,
+        }
+    }
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -114,37 +131,6 @@ struct TrainState {
     elapsed_s: f64,
     /// Humans of each environment's current episode (`train.curriculum`).
     crowds: Vec<usize>,
-}
-
-/// The training state as written before the curriculum existed (no `crowds`: every episode
-/// had the full crowd), so that the committed checkpoints of models/ still resume.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-struct TrainStateWithoutCrowds {
-    update: usize,
-    global_step: u64,
-    envs: Vec<EnvSnapshot>,
-    agent_state: Vec<f32>,
-    keep: Vec<bool>,
-    recent: VecDeque<EpisodeEnd>,
-    elapsed_s: f64,
-}
-
-impl TrainState {
-    fn decode(bytes: &[u8], full_crowd: usize) -> postcard::Result<TrainState> {
-        postcard::from_bytes::<TrainState>(bytes).or_else(|e| {
-            let old: TrainStateWithoutCrowds = postcard::from_bytes(bytes).map_err(|_| e)?;
-            Ok(TrainState {
-                crowds: vec![full_crowd; old.envs.len()],
-                update: old.update,
-                global_step: old.global_step,
-                envs: old.envs,
-                agent_state: old.agent_state,
-                keep: old.keep,
-                recent: old.recent,
-                elapsed_s: old.elapsed_s,
-            })
-        })
-    }
 }
 
 /// Files of a training folder.
@@ -210,6 +196,8 @@ struct ProgressRow {
     learning_rate: f64,
     /// Complexity cost of Bayes-by-Backprop layers; 0 for networks without them.
     kl_bnn: f64,
+    /// The recipe stage's name (or number) the update belongs to.
+    stage: String,
 }
 
 /// One validation: a row of `validation.csv`, and with `train.keep_best` the record
@@ -378,13 +366,99 @@ fn append_row<T: Serialize>(path: &Path, row: &T) -> Result<()> {
     Ok(())
 }
 
-/// Trains `config.policy.kind` with PPO; see the module documentation for the outputs.
+/// The training state of the checkpoint in `paths`, with an error that says what is missing.
+fn load_train_state(paths: &RunPaths, dir: &Path) -> Result<TrainState> {
+    anyhow::ensure!(
+        paths.checkpoint_state.exists(),
+        "--resume: no checkpoint in {} (expected checkpoint/state.bin, model.bpk and \
+         optimizer.bpk written by `bnbrl train`)",
+        dir.display()
+    );
+    let bytes = std::fs::read(&paths.checkpoint_state)
+        .with_context(|| format!("cannot read {}", paths.checkpoint_state.display()))?;
+    postcard::from_bytes::<TrainState>(&bytes).with_context(|| {
+        format!(
+            "{} is not a training state of this version",
+            paths.checkpoint_state.display()
+        )
+    })
+}
+
+/// Gives a `progress.csv` written before the `stage` column existed that column, each row
+/// labelled with the stage of `config` its update belongs to, so resumed rows line up.
+fn add_stage_column(path: &Path, config: &Config) -> Result<()> {
+    if !path.exists() {
+        return Ok(());
+    }
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut lines = text.lines();
+    let Some(header) = lines.next() else {
+        return Ok(());
+    };
+    if header.split(',').any(|column| column == "stage") {
+        return Ok(());
+    }
+    let mut out = format!("{header},stage\n");
+    for line in lines {
+        let update: usize = line.split(',').next().unwrap_or("").parse().unwrap_or(1);
+        let stage = config.stage_at_update(update.saturating_sub(1));
+        out.push_str(&format!("{line},{}\n", config.stage_info(stage).label));
+    }
+    crate::files::write_atomic(path, out)
+}
+
+/// Trains `config.policy.kind` with PPO through every stage of its recipe (the config itself
+/// when it has no `[[train.stages]]`); see the module documentation for the outputs. With
+/// `resume`, training continues in the stage the checkpoint is in. A stage boundary is a
+/// checkpoint followed by a resume with the next stage's config, so a recipe gives the
+/// weights of the equivalent hand-chained `--resume` invocations.
 pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
     anyhow::ensure!(
         config.policy.kind.is_learned(),
         "policy.kind = \"{}\" is not a trainable network (choose dsrnn, gst_hh_attn, bndnn, bnbrl or bnbrl_plus)",
         config.policy.kind.name()
     );
+    let dir = &config.train.out_dir;
+    let paths = RunPaths::new(dir);
+    let first = if opts.resume {
+        let state = load_train_state(&paths, dir)?;
+        add_stage_column(&paths.progress, config)?;
+        config.stage_at_update(state.update)
+    } else {
+        0
+    };
+    if !config.train.stages.is_empty() {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        crate::files::write_atomic(&dir.join("recipe.toml"), config.to_toml())?;
+    }
+    let resume = opts.resume;
+    let max_updates = opts.max_updates;
+    let mut done: Option<TrainOutcome> = None;
+    for index in first..config.stage_count() {
+        let updates_so_far = done.as_ref().map_or(0, |d| d.updates_this_run);
+        opts.resume = resume || index > first;
+        opts.max_updates = max_updates.map(|m| m - updates_so_far);
+        let mut o = train_stage(&config.stage(index), config.stage_info(index), &mut opts)?;
+        if let Some(d) = &done {
+            o.steps_this_run += d.steps_this_run;
+            o.updates_this_run += d.updates_this_run;
+            o.profile = o.profile.plus(&d.profile);
+            o.steps_per_s = o.steps_this_run as f64 / o.profile.total_s.max(1e-9);
+            o.last_success_rate = o.last_success_rate.or(d.last_success_rate);
+        }
+        let stop = o.interrupted || max_updates.is_some_and(|m| o.updates_this_run >= m);
+        done = Some(o);
+        if stop {
+            break;
+        }
+    }
+    Ok(done.expect("a config has at least one stage"))
+}
+
+/// One stage of a recipe: PPO from the checkpoint (or from scratch) to `config`'s
+/// `total_steps`.
+fn train_stage(config: &Config, stage: StageInfo, opts: &mut TrainOptions) -> Result<TrainOutcome> {
     let t = &config.train;
     let dir = &t.out_dir;
     let paths = RunPaths::new(dir);
@@ -417,12 +491,7 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
     let mut agent = Agent::new(for_acting(&model), cpu.clone(), n);
 
     let mut state = if opts.resume {
-        anyhow::ensure!(
-            paths.checkpoint_state.exists(),
-            "--resume: no checkpoint in {} (expected checkpoint/state.bin, model.bpk and \
-             optimizer.bpk written by `bnbrl train`)",
-            dir.display()
-        );
+        let s = load_train_state(&paths, dir)?;
         let saved = Config::load(&paths.config).with_context(|| {
             format!(
                 "--resume: {} is not a usable run config",
@@ -448,14 +517,6 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
             saved.train.seed,
             saved.train.seed
         );
-        let bytes = std::fs::read(&paths.checkpoint_state)
-            .with_context(|| format!("cannot read {}", paths.checkpoint_state.display()))?;
-        let s = TrainState::decode(&bytes, config.sim.human_count).with_context(|| {
-            format!(
-                "{} is not a training state of this version",
-                paths.checkpoint_state.display()
-            )
-        })?;
         model = load_model(config, &paths.checkpoint_model, &device)?;
         optim = optim.load(&paths.checkpoint_optim).map_err(|e| {
             anyhow::anyhow!(
@@ -463,8 +524,13 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
                 paths.checkpoint_optim.display()
             )
         })?;
-        // Checkpoints written before observer.bin existed resume by replay alone.
         let observer = load_optional(&paths.checkpoint_observer, "an observation state")?;
+        anyhow::ensure!(
+            observer.is_some(),
+            "--resume: {} is missing (the histories, predictions and beliefs of the \
+             environments, written with every checkpoint)",
+            paths.checkpoint_observer.display()
+        );
         envs.restore(&s.envs, &s.crowds, observer)?;
         anyhow::ensure!(
             s.agent_state.len() == agent.state().len() && s.keep.len() == n,
@@ -523,7 +589,15 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
         (total_updates * per_update) as u64,
         "{prefix} [{bar:30}] {pos}/{len} steps  {elapsed}<{eta}  {msg}",
     );
-    bar.set_prefix(format!("training {}", config.policy.kind.name()));
+    bar.set_prefix(if stage.count > 1 {
+        format!(
+            "training {}, stage {}",
+            config.policy.kind.name(),
+            stage.describe()
+        )
+    } else {
+        format!("training {}", config.policy.kind.name())
+    });
     bar.set_position(state.global_step);
 
     let started = Instant::now();
@@ -727,6 +801,7 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
                 explained_variance: stats.explained_variance,
                 learning_rate: lr,
                 kl_bnn: stats.kl_bnn,
+                stage: stage.label.clone(),
             },
         )?;
         bar.set_position(state.global_step);
@@ -747,7 +822,7 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
             && state.update.is_multiple_of(t.eval_every)
             && let Some(validate) = opts.validate.as_deref_mut()
         {
-            let v = validate(&for_acting(&model))?;
+            let v = validate(config, &for_acting(&model))?;
             let row = ValidationRow {
                 update: state.update,
                 global_step: state.global_step,
@@ -798,6 +873,8 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
         last_success_rate: last_sr,
         steps_per_s: steps_this_run as f64 / elapsed.max(1e-9),
         steps_this_run,
+        updates_this_run: done_here,
+        stage,
     })
 }
 
@@ -920,7 +997,7 @@ pub(crate) mod tests {
         } else {
             0
         };
-        let mut validate = |m: &ActorCritic| -> Result<Validation> {
+        let mut validate = |_: &Config, m: &ActorCritic| -> Result<Validation> {
             let k = start + calls;
             calls += 1;
             crate::files::save_module(m, &dir.join(format!("seen_{}.bpk", k + 1)))?;
@@ -1000,6 +1077,136 @@ pub(crate) mod tests {
             assert_eq!((again.updates, again.steps_this_run), (4, 0));
             assert_eq!(fingerprint(&whole, &dir.path().join("whole/model.bpk")), a);
         }
+    }
+
+    /// A three-stage recipe (FoV, blink environments and learning rate change) for the tiny
+    /// network: 2 updates at 360°, 2 at 270° with 2 blink environments, 2 at a FoV mix.
+    fn tiny_recipe(out: &Path, kind: PolicyKind) -> Config {
+        let mut c = tiny_config(out, kind);
+        c.train.lr_anneal = true;
+        c.train.overlap_rollout = true;
+        let per_update = c.train.envs * c.train.rollout;
+        let stage = |name: &str, updates: usize| crate::config::TrainStage {
+            name: name.into(),
+            until_step: updates * per_update,
+            ..Default::default()
+        };
+        c.train.stages = vec![
+            crate::config::TrainStage {
+                fov_deg: Some(360.0),
+                ..stage("wide", 2)
+            },
+            crate::config::TrainStage {
+                fov_deg: Some(270.0),
+                blink_envs: Some(2),
+                ..stage("narrow", 4)
+            },
+            crate::config::TrainStage {
+                env_fovs_deg: Some(vec![270.0, 120.0]),
+                lr: Some(3e-4),
+                ..stage("mix", 6)
+            },
+        ];
+        c.train.total_steps = 6 * per_update;
+        c.validate().unwrap();
+        c
+    }
+
+    #[test]
+    fn a_recipe_interrupted_in_any_stage_resumes_to_the_uninterrupted_weights() {
+        for kind in [PolicyKind::GstHhAttn, PolicyKind::BnbrlPlus] {
+            let dir = tempfile::tempdir().unwrap();
+            let whole = tiny_recipe(&dir.path().join("whole"), kind);
+            let out = train(&whole, opts(false, None)).unwrap();
+            assert_eq!((out.updates, out.updates_this_run), (6, 6));
+            assert_eq!(out.stage.describe(), "mix (3/3)");
+            let expected = fingerprint(&whole, &dir.path().join("whole/model.bpk"));
+            // Stops after updates 1 (stage 1), 3 (stage 2) and 5 (stage 3), each resumed.
+            let split = tiny_recipe(&dir.path().join("split"), kind);
+            let first = train(&split, opts(false, Some(1))).unwrap();
+            assert_eq!((first.updates, first.stage.label.as_str()), (1, "wide"));
+            let second = train(&split, opts(true, Some(2))).unwrap();
+            assert_eq!((second.updates, second.stage.label.as_str()), (3, "narrow"));
+            let third = train(&split, opts(true, Some(2))).unwrap();
+            assert_eq!((third.updates, third.stage.label.as_str()), (5, "mix"));
+            assert_eq!(train(&split, opts(true, None)).unwrap().updates, 6);
+            assert_same_weights(&whole, &split, &format!("{kind:?}"));
+            assert_same_progress(&whole, &split, &format!("{kind:?}"));
+            assert_eq!(
+                expected,
+                fingerprint(&split, &dir.path().join("split/model.bpk"))
+            );
+            // The log says which stage each update belongs to; recipe.toml keeps the recipe.
+            let stages: Vec<String> =
+                std::fs::read_to_string(dir.path().join("whole/progress.csv"))
+                    .unwrap()
+                    .lines()
+                    .skip(1)
+                    .map(|l| l.rsplit(',').next().unwrap().to_string())
+                    .collect();
+            assert_eq!(stages, ["wide", "wide", "narrow", "narrow", "mix", "mix"]);
+            let recipe = Config::load(&dir.path().join("whole/recipe.toml")).unwrap();
+            assert_eq!(recipe, whole);
+        }
+    }
+
+    /// A recipe is the hand-chained invocations it replaces: train stage 1's config, then
+    /// `--resume` with stage 2's config, and so on.
+    #[test]
+    fn a_recipe_gives_the_weights_of_the_hand_chained_invocations() {
+        let dir = tempfile::tempdir().unwrap();
+        let recipe = tiny_recipe(&dir.path().join("recipe"), PolicyKind::BnbrlPlus);
+        train(&recipe, opts(false, None)).unwrap();
+        let chained_dir = dir.path().join("chained");
+        let mut chained = recipe.clone();
+        chained.train.out_dir = chained_dir.clone();
+        for i in 0..3 {
+            train(&chained.stage(i), opts(i > 0, None)).unwrap();
+        }
+        let final_stage = chained.stage(2);
+        assert_eq!(
+            fingerprint(&recipe, &dir.path().join("recipe/model.bpk")),
+            fingerprint(&final_stage, &chained_dir.join("model.bpk"))
+        );
+        // The same rows but for the stage column, which names the stage only in a recipe.
+        let without_stage = |path: &Path| -> Vec<String> {
+            progress_without_speed(path)
+                .iter()
+                .map(|l| l[..l.rfind(',').unwrap()].to_string())
+                .collect()
+        };
+        assert_eq!(
+            without_stage(&dir.path().join("recipe/progress.csv")),
+            without_stage(&chained_dir.join("progress.csv")),
+        );
+        // The hand chain kept each earlier stage's config beside the run, as a recipe does.
+        for (update, i) in [(2, 0), (4, 1)] {
+            let kept = chained_dir.join(format!("config_until_update_{update}.toml"));
+            assert_eq!(Config::load(&kept).unwrap(), chained.stage(i));
+        }
+    }
+
+    /// A run trained before progress.csv had a `stage` column resumes with the column added
+    /// and each earlier row labelled with its stage.
+    #[test]
+    fn a_log_without_the_stage_column_gains_it_on_resume() {
+        let dir = tempfile::tempdir().unwrap();
+        let c = tiny_recipe(&dir.path().join("run"), PolicyKind::GstHhAttn);
+        train(&c, opts(false, Some(3))).unwrap();
+        let path = dir.path().join("run/progress.csv");
+        let text = std::fs::read_to_string(&path).unwrap();
+        let old: String = text
+            .lines()
+            .map(|l| format!("{}\n", &l[..l.rfind(',').unwrap()]))
+            .collect();
+        std::fs::write(&path, old).unwrap();
+        train(&c, opts(true, Some(1))).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let labels: Vec<&str> = text
+            .lines()
+            .map(|l| l.rsplit(',').next().unwrap())
+            .collect();
+        assert_eq!(labels, ["stage", "wide", "wide", "narrow", "narrow"]);
     }
 
     #[test]
@@ -1125,20 +1332,28 @@ pub(crate) mod tests {
     }
 
     #[test]
-    fn a_training_state_written_before_the_curriculum_still_decodes() {
-        let old = TrainStateWithoutCrowds {
-            update: 3,
-            global_step: 72,
-            envs: vec![EnvSnapshot::default(); 2],
-            agent_state: vec![0.5; 4],
-            keep: vec![true, false],
-            recent: VecDeque::new(),
-            elapsed_s: 1.5,
-        };
-        let bytes = postcard::to_stdvec(&old).unwrap();
-        let s = TrainState::decode(&bytes, 20).unwrap();
-        assert_eq!((s.update, s.global_step, s.crowds), (3, 72, vec![20, 20]));
-        assert!(TrainState::decode(&bytes[..5], 20).is_err());
+    fn a_checkpoint_without_its_observation_state_or_with_a_damaged_state_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let c = tiny_config(&dir.path().join("run"), PolicyKind::GstHhAttn);
+        train(&c, opts(false, Some(1))).unwrap();
+        let paths = RunPaths::new(&c.train.out_dir);
+        let observer = std::fs::read(&paths.checkpoint_observer).unwrap();
+        std::fs::remove_file(&paths.checkpoint_observer).unwrap();
+        let err = format!("{:#}", train(&c, opts(true, None)).unwrap_err());
+        assert!(
+            err.contains("observer.bin") && err.contains("missing"),
+            "{err}"
+        );
+        std::fs::write(&paths.checkpoint_observer, observer).unwrap();
+        let state = std::fs::read(&paths.checkpoint_state).unwrap();
+        std::fs::write(&paths.checkpoint_state, &state[..5]).unwrap();
+        let err = format!("{:#}", train(&c, opts(true, None)).unwrap_err());
+        assert!(
+            err.contains("state.bin") && err.contains("not a training state"),
+            "{err}"
+        );
+        std::fs::write(&paths.checkpoint_state, state).unwrap();
+        assert_eq!(train(&c, opts(true, None)).unwrap().updates, 4);
     }
 
     #[test]
