@@ -190,8 +190,13 @@ fn same_seed_gives_the_same_table_on_any_thread_count() {
         "--threads",
         "1",
     ]);
-    let table = |o: &Output| stdout(o).lines().take(2).collect::<Vec<_>>().join("\n");
-    assert_eq!(table(&a), table(&b));
+    let table = |o: &Output| {
+        assert!(o.status.success(), "{}", stderr(o));
+        stdout(o).lines().take(2).collect::<Vec<_>>().join("\n")
+    };
+    let (a, b) = (table(&a), table(&b));
+    assert!(a.contains("orca") && a.contains("standard"), "{a}");
+    assert_eq!(a, b);
 }
 
 #[test]

@@ -69,15 +69,14 @@ mod tests {
         }
     }
 
+    /// The seeds are pinned to values computed outside this code (SplitMix64's published
+    /// first output for state 0, and the same mix written out in Python), so a changed mix or
+    /// tag, which would silently change every test episode, fails here.
     #[test]
-    fn episode_seed_is_a_pure_function() {
-        assert_eq!(
-            episode_seed(SeedPurpose::Test, 1, 7),
-            episode_seed(SeedPurpose::Test, 1, 7)
-        );
-        assert_ne!(
-            episode_seed(SeedPurpose::Test, 1, 7),
-            episode_seed(SeedPurpose::Test, 2, 7)
-        );
+    fn episode_seeds_are_pinned_to_independently_computed_values() {
+        assert_eq!(mix64(0), 0xE220_A839_7B1D_CDAF);
+        assert_eq!(episode_seed(SeedPurpose::Test, 1, 7), 0x14FB_E551_DB8D_9B72);
+        assert_eq!(episode_seed(SeedPurpose::Test, 2, 7), 0xA350_D3A2_CE32_A6F4);
+        assert_eq!(episode_seed(SeedPurpose::Test, 0, 0), 0xE6A5_35CC_7483_9E2C);
     }
 }
