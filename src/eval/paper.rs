@@ -123,4 +123,55 @@ mod tests {
         assert_eq!(blink("teleport"), None);
         assert_eq!(sr_at_fov("bnbrl_plus[mc:8]", 270.0), Some(83.0));
     }
+
+    /// Every cell of the tables above against the paper's figures as `docs/design.md` §9
+    /// writes them (a typo in either fails here, and neither side is read from the other).
+    #[test]
+    fn every_figure_matches_the_design_document() {
+        let doc = include_str!("../../docs/design.md");
+        let section = &doc[doc.find("## 9. The paper's figures").unwrap()..];
+        let names = [
+            ("ORCA", "orca"),
+            ("DSRNN", "dsrnn"),
+            ("GST+HH Attn", "gst_hh_attn"),
+            ("BNDNN", "bndnn"),
+            ("BNBRL", "bnbrl"),
+            ("BNBRL+", "bnbrl_plus"),
+        ];
+        let mut rows = 0;
+        for line in section.lines().filter(|l| l.starts_with("| ")) {
+            let cells: Vec<&str> = line.split('|').map(str::trim).collect();
+            let Some(&(_, kind)) = names.iter().find(|(n, _)| *n == cells[1]) else {
+                continue;
+            };
+            for (i, fov) in FOVS.iter().enumerate() {
+                let doc_value: f64 = cells[2 + i].parse().unwrap();
+                assert_eq!(sr_at_fov(kind, *fov), Some(doc_value), "{kind} at {fov}°");
+            }
+            rows += 1;
+        }
+        assert_eq!(rows, 6);
+        // "ORCA 63 (−1) / 14.12 / 16.8 / 8.24; …" over the lines after "Blink (Table I)".
+        let blink_text: String = section[section.find("Blink (Table I)").unwrap()..]
+            .split("`src/eval/paper.rs`")
+            .next()
+            .unwrap()
+            .replace('\n', " ");
+        let entries: Vec<&str> = blink_text.split(';').collect();
+        assert_eq!(entries.len(), 6);
+        for (entry, (_, kind)) in entries.iter().zip(names) {
+            let numbers: Vec<f64> = entry
+                .replace('−', "-")
+                .split(|c: char| !(c.is_ascii_digit() || c == '.' || c == '-' || c == '+'))
+                .filter_map(|t| t.trim_start_matches('+').trim_end_matches('.').parse().ok())
+                .collect();
+            let n = numbers.len();
+            let b = blink(kind).unwrap();
+            assert_eq!(
+                numbers[n - 5..],
+                [b.sr_pct, b.delta_sr_pct, b.nt_s, b.pl_m, b.itr_pct],
+                "{kind}: {entry}"
+            );
+        }
+    }
 }
