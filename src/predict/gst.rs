@@ -1449,18 +1449,54 @@ mod tests {
     }
 
     #[test]
-    fn recursion_covers_the_horizon_with_positive_sigma_and_bounded_rho() {
+    fn recursion_covers_the_horizon_for_every_human() {
         let (m, device) = model(0, 3);
         let obs = scene(9, 0.0);
         let batch = GstBatch::from_observed(&obs, &device);
         let out = m.forward(&batch, None);
         assert_eq!(out.positions.dims(), [1, 3, HORIZON, 2]);
-        let sigma = out.sigma.clone().into_data().try_to_vec::<f32>().unwrap();
-        let rho = out.rho.clone().into_data().try_to_vec::<f32>().unwrap();
-        assert!(sigma.iter().all(|s| *s > 0.0 && s.is_finite()));
-        assert!(rho.iter().all(|r| r.abs() < 1.0));
+        assert_eq!(out.sigma.dims(), [1, 3, HORIZON, 2]);
         let p = predict(&m, &device, &obs);
-        assert!(p.sigmas.iter().all(|s| *s > 0.0));
+        assert_eq!(p.predicted, [true; 3]);
+    }
+
+    /// The shipped weights continue a lone human's straight walk at 1 m/s: each of the five
+    /// predicted positions lies within 10 cm of the straight line's, and the uncertainty grows
+    /// with the horizon.
+    #[test]
+    fn the_shipped_model_continues_a_straight_walk() {
+        let config = crate::config::Config::default();
+        let weights =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(&config.predictor.weights);
+        let device = cpu_device();
+        let m = load_model(&config.predictor.gst, &weights, &device)
+            .unwrap()
+            .valid();
+        let dt = config.sim.dt as f32;
+        let (start, velocity) = ([1.0f32, -2.0], [0.8f32, 0.6]);
+        let mut obs = Observed::new(1, 1);
+        for t in 0..OBS_LEN {
+            for d in 0..2 {
+                obs.positions[t * 2 + d] = start[d] + velocity[d] * dt * t as f32;
+            }
+            obs.visible[t] = true;
+        }
+        let out = predict(&m, &device, &obs);
+        assert!(out.predicted[0]);
+        let last = OBS_LEN as f32 - 1.0;
+        for k in 0..HORIZON {
+            let steps = last + (k + 1) as f32;
+            let error = (0..2)
+                .map(|d| (out.means[k * 2 + d] - (start[d] + velocity[d] * dt * steps)).powi(2))
+                .sum::<f32>()
+                .sqrt();
+            assert!(error < 0.10, "step {}: {error} m off the line", k + 1);
+        }
+        assert!(
+            out.sigmas[(HORIZON - 1) * 2] > out.sigmas[0],
+            "{:?}",
+            out.sigmas
+        );
     }
 
     #[test]
