@@ -19,16 +19,28 @@ fn stdout(o: &Output) -> String {
     String::from_utf8_lossy(&o.stdout).into_owned()
 }
 
-/// Runs the binary, lets it get going (the Ctrl-C handler is installed before the first
-/// update), sends SIGINT after 3 s and waits for it to finish.
-fn interrupted_after_3_s(args: &[&str]) -> Output {
-    let child = Command::new(env!("CARGO_BIN_EXE_bnbrl"))
+/// Runs the binary until `ready` exists (a file it writes after its first update, when the
+/// Ctrl-C handler is installed), sends SIGINT and waits for it to finish. It waits up to 10
+/// minutes for `ready`, so a loaded machine makes the test slower, not wrong.
+fn interrupted_once(args: &[&str], ready: &Path) -> Output {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_bnbrl"))
         .args(args)
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    std::thread::sleep(std::time::Duration::from_secs(3));
+    let started = std::time::Instant::now();
+    while !ready.exists() {
+        if let Some(status) = child.try_wait().unwrap() {
+            panic!("exited ({status}) before writing {}", ready.display());
+        }
+        assert!(
+            started.elapsed() < std::time::Duration::from_secs(600),
+            "{} did not appear within 10 minutes",
+            ready.display()
+        );
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
     let status = Command::new("kill")
         .args(["-INT", &child.id().to_string()])
         .status()
@@ -523,7 +535,10 @@ fn ctrl_c_stops_predictor_training_with_a_checkpoint_that_resumes() {
             .status
             .success()
     );
-    let out = interrupted_after_3_s(&["predictor", "train", "--config", c, "--quiet"]);
+    let out = interrupted_once(
+        &["predictor", "train", "--config", c, "--quiet"],
+        &dir.path().join("model/train_log.csv"),
+    );
     assert!(out.status.success(), "{}", stderr(&out));
     assert!(stdout(&out).contains("interrupted"), "{}", stdout(&out));
     let state = std::fs::read_to_string(dir.path().join("model/checkpoint/state.toml")).unwrap();
@@ -693,10 +708,13 @@ fn ctrl_c_stops_training_with_a_checkpoint_that_resumes() {
         .replace("total_steps = 128", "total_steps = 10000000");
     std::fs::write(&config, text).unwrap();
     let c = config.to_str().unwrap();
-    let out = interrupted_after_3_s(&["train", "--config", c, "--quiet"]);
+    let run = dir.path().join("gst_hh_attn");
+    let out = interrupted_once(
+        &["train", "--config", c, "--quiet"],
+        &run.join("progress.csv"),
+    );
     assert!(out.status.success(), "{}", stderr(&out));
     assert!(stdout(&out).contains("interrupted"), "{}", stdout(&out));
-    let run = dir.path().join("gst_hh_attn");
     let done = csv_rows(&run.join("progress.csv")).len();
     assert!(done > 0 && run.join("checkpoint/state.bin").exists());
     let out = bnbrl(&[
