@@ -92,7 +92,7 @@ pub struct PredictorEvalArgs {
 
 #[derive(Debug, Args)]
 pub struct TrainArgs {
-    /// TOML configuration (see configs/quick.toml, configs/gst_hh_attn.toml, configs/dsrnn.toml).
+    /// TOML configuration (see configs/quick.toml, configs/bnbrl_plus.toml, configs/default.toml).
     #[arg(long, value_name = "FILE")]
     pub config: PathBuf,
     /// Output folder (overrides train.out_dir).
@@ -102,10 +102,12 @@ pub struct TrainArgs {
     /// `--resume` must give the seed the run was trained with).
     #[arg(long, value_name = "SEED")]
     pub seed: Option<u64>,
-    /// Environment steps of the whole run (overrides train.total_steps).
+    /// Environment steps of the whole run (overrides train.total_steps; on a recipe, moves the
+    /// end of its last stage).
     #[arg(long, value_name = "N")]
     pub steps: Option<usize>,
-    /// Continue the run in the output folder from its checkpoint, exactly.
+    /// Continue the run in the output folder from its checkpoint, exactly (in whichever
+    /// stage of a recipe the checkpoint is).
     #[arg(long)]
     pub resume: bool,
     /// Stop (with a checkpoint) after this many updates in this invocation.
@@ -113,7 +115,8 @@ pub struct TrainArgs {
     pub max_updates: Option<usize>,
     /// Sensor field of view in degrees, 0 to 360 (overrides sensor.fov_deg; e.g. one model
     /// per FoV of the sweep). With train.env_fovs_deg set, the training environments keep
-    /// that list's FoVs and this sets validation's.
+    /// that list's FoVs and this sets validation's. Refused on a recipe, whose stages set
+    /// their own FoV.
     #[arg(long, value_name = "DEG", allow_negative_numbers = true)]
     pub fov: Option<f64>,
     /// Train in the full crowd from the first step, ignoring `train.curriculum` (e.g. to
