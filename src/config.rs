@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 mod stages;
-pub use stages::{StageInfo, TrainStage};
+pub use stages::{StageInfo, TrainStage, stage_at};
 
 /// Everything a run needs. Each section has its own defaults, so a TOML file only lists what it
 /// changes.

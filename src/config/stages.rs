@@ -88,6 +88,14 @@ impl StageInfo {
     }
 }
 
+/// The stage, among stages ending after `ends` updates, that update `update` belongs to (the
+/// last one past the end).
+pub fn stage_at(ends: &[usize], update: usize) -> usize {
+    ends.iter()
+        .position(|&end| update < end)
+        .unwrap_or(ends.len() - 1)
+}
+
 impl Config {
     /// Stages of the run: `[[train.stages]]`, or the whole config as its one stage.
     pub fn stage_count(&self) -> usize {
@@ -147,18 +155,21 @@ impl Config {
     /// PPO updates at the end of each stage.
     pub fn stage_end_updates(&self) -> Vec<usize> {
         let per_update = (self.train.envs * self.train.rollout).max(1);
-        (0..self.stage_count())
-            .map(|i| self.stage(i).train.total_steps.div_ceil(per_update))
+        let end_steps: Vec<usize> = if self.train.stages.is_empty() {
+            vec![self.train.total_steps]
+        } else {
+            self.train.stages.iter().map(|s| s.until_step).collect()
+        };
+        end_steps
+            .iter()
+            .map(|steps| steps.div_ceil(per_update))
             .collect()
     }
 
     /// The stage a run that has completed `update` updates trains next (the last stage once
     /// the run is complete).
     pub fn stage_at_update(&self, update: usize) -> usize {
-        let ends = self.stage_end_updates();
-        ends.iter()
-            .position(|&end| update < end)
-            .unwrap_or(ends.len() - 1)
+        stage_at(&self.stage_end_updates(), update)
     }
 
     /// Moves the end of the last stage (and `train.total_steps`) to `steps`: `--steps` on a

@@ -399,11 +399,15 @@ fn add_stage_column(path: &Path, config: &Config) -> Result<()> {
     if header.split(',').any(|column| column == "stage") {
         return Ok(());
     }
+    let ends = config.stage_end_updates();
+    let labels: Vec<String> = (0..ends.len())
+        .map(|i| config.stage_info(i).label)
+        .collect();
     let mut out = format!("{header},stage\n");
     for line in lines {
         let update: usize = line.split(',').next().unwrap_or("").parse().unwrap_or(1);
-        let stage = config.stage_at_update(update.saturating_sub(1));
-        out.push_str(&format!("{line},{}\n", config.stage_info(stage).label));
+        let stage = crate::config::stage_at(&ends, update.saturating_sub(1));
+        out.push_str(&format!("{line},{}\n", labels[stage]));
     }
     crate::files::write_atomic(path, out)
 }
