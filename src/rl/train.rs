@@ -425,25 +425,37 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
     );
     let dir = &config.train.out_dir;
     let paths = RunPaths::new(dir);
-    let first = if opts.resume {
+    // The checkpoint's state, read once: it says which stage to continue, and that stage
+    // resumes from it; each later stage resumes from the checkpoint the one before wrote.
+    let mut resumed = if opts.resume {
         let state = load_train_state(&paths, dir)?;
         add_stage_column(&paths.progress, config)?;
-        config.stage_at_update(state.update)
+        Some(state)
     } else {
-        0
+        None
     };
+    let first = resumed
+        .as_ref()
+        .map_or(0, |s| config.stage_at_update(s.update));
     if !config.train.stages.is_empty() {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
         crate::files::write_atomic(&dir.join("recipe.toml"), config.to_toml())?;
     }
-    let resume = opts.resume;
     let max_updates = opts.max_updates;
     let mut done: Option<TrainOutcome> = None;
     for index in first..config.stage_count() {
         let updates_so_far = done.as_ref().map_or(0, |d| d.updates_this_run);
-        opts.resume = resume || index > first;
+        let from = match resumed.take() {
+            None if index > first => Some(load_train_state(&paths, dir)?),
+            from => from,
+        };
         opts.max_updates = max_updates.map(|m| m - updates_so_far);
-        let mut o = train_stage(&config.stage(index), config.stage_info(index), &mut opts)?;
+        let mut o = train_stage(
+            &config.stage(index),
+            config.stage_info(index),
+            from,
+            &mut opts,
+        )?;
         if let Some(d) = &done {
             o.steps_this_run += d.steps_this_run;
             o.updates_this_run += d.updates_this_run;
@@ -460,9 +472,14 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
     Ok(done.expect("a config has at least one stage"))
 }
 
-/// One stage of a recipe: PPO from the checkpoint (or from scratch) to `config`'s
-/// `total_steps`.
-fn train_stage(config: &Config, stage: StageInfo, opts: &mut TrainOptions) -> Result<TrainOutcome> {
+/// One stage of a recipe: PPO from the checkpoint whose training state is `resumed` (or from
+/// scratch) to `config`'s `total_steps`.
+fn train_stage(
+    config: &Config,
+    stage: StageInfo,
+    resumed: Option<TrainState>,
+    opts: &mut TrainOptions,
+) -> Result<TrainOutcome> {
     let t = &config.train;
     let dir = &t.out_dir;
     let paths = RunPaths::new(dir);
@@ -494,8 +511,8 @@ fn train_stage(config: &Config, stage: StageInfo, opts: &mut TrainOptions) -> Re
     };
     let mut agent = Agent::new(for_acting(&model), cpu.clone(), n);
 
-    let mut state = if opts.resume {
-        let s = load_train_state(&paths, dir)?;
+    let resume = resumed.is_some();
+    let mut state = if let Some(s) = resumed {
         let saved = Config::load(&paths.config).with_context(|| {
             format!(
                 "--resume: {} is not a usable run config",
@@ -637,14 +654,14 @@ fn train_stage(config: &Config, stage: StageInfo, opts: &mut TrainOptions) -> Re
 
     let complexity = ppo::ComplexityTerm::from_config(&config.policy.bayes);
     let steps_at_start = state.global_step;
-    let mut best = if t.keep_best && opts.resume {
+    let mut best = if t.keep_best && resume {
         load_best(&paths, state.update)?
     } else {
         None
     };
     // The rollout the next update trains on when it was collected ahead (overlap_rollout),
     // restored with the checkpoint on resume.
-    let mut ahead: Option<Rollout> = if opts.resume {
+    let mut ahead: Option<Rollout> = if resume {
         load_rollout_ahead(&paths.checkpoint_rollout, state.update)?
     } else {
         None
