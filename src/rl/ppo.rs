@@ -162,6 +162,25 @@ pub fn gae(
     (adv, returns)
 }
 
+/// The update's targets: GAE advantages, normalised over the whole rollout when
+/// `train.normalize_advantages`, and the returns (advantage + value, from the advantages
+/// before normalisation).
+pub fn advantages_and_returns(rollout: &Rollout, cfg: &TrainConfig) -> (Vec<f32>, Vec<f32>) {
+    let (mut adv, ret) = gae(
+        &rollout.rewards,
+        &rollout.values,
+        &rollout.dones,
+        &rollout.last_values,
+        rollout.envs,
+        cfg.gamma,
+        cfg.gae_lambda,
+    );
+    if cfg.normalize_advantages {
+        normalize(&mut adv);
+    }
+    (adv, ret)
+}
+
 /// Subtracts the mean and divides by the standard deviation (+1e-8).
 pub fn normalize(x: &mut [f32]) {
     let n = x.len().max(1) as f64;
@@ -199,6 +218,82 @@ pub fn clipped_policy_loss(advantages: Tensor<1>, ratio: Tensor<1>, clip: f64) -
     let pg1 = -(advantages.clone() * ratio.clone());
     let pg2 = -(advantages * ratio.clamp(1.0 - clip, 1.0 + clip));
     pg1.max_pair(pg2)
+}
+
+/// What the PPO objective of one minibatch is computed from (`[B]` tensors, B = T·envs).
+pub struct LossInputs<C: FnOnce() -> Tensor<1>> {
+    /// log π(a | s) under the network being updated.
+    pub new_log_probs: Tensor<1>,
+    /// log π(a | s) when the rollout was collected.
+    pub old_log_probs: Tensor<1>,
+    /// Advantages (normalised already when `train.normalize_advantages`).
+    pub advantages: Tensor<1>,
+    /// V(s) under the network being updated.
+    pub values: Tensor<1>,
+    /// V(s) when the rollout was collected.
+    pub old_values: Tensor<1>,
+    /// GAE returns.
+    pub returns: Tensor<1>,
+    /// `[ACTION_DIM]` log σ of the action distribution.
+    pub log_std: Tensor<1>,
+    /// The Bayesian layers' complexity cost log q(w) − log p(w) and its coefficient. The cost
+    /// is computed where the loss adds it: the autodiff graph, and so the backward pass's
+    /// summation order, stays what it was before this function existed (resumes stay exact).
+    pub complexity_cost: Option<(C, f64)>,
+}
+
+/// The minibatch objective and its terms (each a one-element tensor but `ratio`, `log_ratio`).
+pub struct MinibatchLoss {
+    /// policy + value_coef · value − entropy_coef · entropy (+ kl_coef · complexity cost).
+    pub loss: Tensor<1>,
+    /// Mean clipped surrogate loss.
+    pub policy_loss: Tensor<1>,
+    /// ½ · mean of (V − R)², with V clipped to old V ± ε first when `train.clip_value`
+    /// (the larger of the clipped and unclipped errors counts, as in CleanRL).
+    pub value_loss: Tensor<1>,
+    /// The action distribution's entropy (nats); a larger one lowers the loss.
+    pub entropy: Tensor<1>,
+    /// The complexity cost that was added (before its coefficient).
+    pub complexity_cost: Option<Tensor<1>>,
+    pub ratio: Tensor<1>,
+    pub log_ratio: Tensor<1>,
+}
+
+/// The PPO loss of one minibatch (SPEC §7), in the order CleanRL writes it.
+pub fn minibatch_loss<C: FnOnce() -> Tensor<1>>(
+    cfg: &TrainConfig,
+    x: LossInputs<C>,
+) -> MinibatchLoss {
+    let clip = cfg.clip;
+    let log_ratio = x.new_log_probs - x.old_log_probs;
+    let ratio = log_ratio.clone().exp();
+    let policy_loss = clipped_policy_loss(x.advantages, ratio.clone(), clip).mean();
+    let unclipped = (x.values.clone() - x.returns.clone()).powi_scalar(2);
+    let value_loss = if cfg.clip_value {
+        let clipped = x.old_values.clone() + (x.values - x.old_values).clamp(-clip, clip);
+        let clipped = (clipped - x.returns).powi_scalar(2);
+        unclipped.max_pair(clipped).mean() * 0.5
+    } else {
+        unclipped.mean() * 0.5
+    };
+    let entropy = gaussian_entropy(x.log_std);
+    let mut loss = policy_loss.clone() + value_loss.clone() * cfg.value_coef
+        - entropy.clone() * cfg.entropy_coef;
+    let mut complexity_cost = None;
+    if let Some((cost, coef)) = x.complexity_cost {
+        let cost = cost();
+        complexity_cost = Some(cost.clone());
+        loss = loss + cost * coef;
+    }
+    MinibatchLoss {
+        loss,
+        policy_loss,
+        value_loss,
+        entropy,
+        complexity_cost,
+        ratio,
+        log_ratio,
+    }
 }
 
 /// Means over one update, for progress.csv.
@@ -346,18 +441,7 @@ pub fn update(
     shuffle: &mut ChaCha8Rng,
     device: &Device,
 ) -> anyhow::Result<(ActorCritic, UpdateStats)> {
-    let (mut adv, ret) = gae(
-        &rollout.rewards,
-        &rollout.values,
-        &rollout.dones,
-        &rollout.last_values,
-        rollout.envs,
-        cfg.gamma,
-        cfg.gae_lambda,
-    );
-    if cfg.normalize_advantages {
-        normalize(&mut adv);
-    }
+    let (adv, ret) = advantages_and_returns(rollout, cfg);
     let state_dim = model.state_dim();
     let per_batch = rollout.envs / cfg.minibatches;
     let mut order: Vec<usize> = (0..rollout.envs).collect();
@@ -368,7 +452,6 @@ pub fn update(
         .weight_noise
         .as_ref()
         .map(|n| model.upload_noise(n, device));
-    let clip = cfg.clip;
     for _ in 0..cfg.epochs {
         order.shuffle(shuffle);
         for idx in order.chunks(per_batch) {
@@ -376,25 +459,34 @@ pub fn update(
             let out = model.forward(&mb.input, mb.state, noise.as_ref());
             let log_std = model.log_std.val();
             let new_log_probs = gaussian_log_prob(out.mean, log_std.clone(), mb.actions);
-            let log_ratio = new_log_probs - mb.old_log_probs;
-            let ratio = log_ratio.clone().exp();
-            let policy_loss = clipped_policy_loss(mb.advantages, ratio.clone(), clip).mean();
-            let unclipped = (out.value.clone() - mb.returns.clone()).powi_scalar(2);
-            let value_loss = if cfg.clip_value {
-                let clipped =
-                    mb.old_values.clone() + (out.value - mb.old_values).clamp(-clip, clip);
-                let clipped = (clipped - mb.returns).powi_scalar(2);
-                unclipped.max_pair(clipped).mean() * 0.5
-            } else {
-                unclipped.mean() * 0.5
-            };
-            let entropy = gaussian_entropy(log_std);
-            let mut loss = policy_loss.clone() + value_loss.clone() * cfg.value_coef
-                - entropy.clone() * cfg.entropy_coef;
-            if let Some(n) = &noise {
-                let cost = model.complexity_cost(n, complexity.prior, device);
-                sums.kl_bnn += f64::from(cost.clone().into_scalar::<f32>());
-                loss = loss + cost * complexity.coef;
+            let cost = noise.as_ref().map(|n| {
+                let model = &model;
+                let cost = move || model.complexity_cost(n, complexity.prior, device);
+                (cost, complexity.coef)
+            });
+            let MinibatchLoss {
+                loss,
+                policy_loss,
+                value_loss,
+                entropy,
+                complexity_cost,
+                ratio,
+                log_ratio,
+            } = minibatch_loss(
+                cfg,
+                LossInputs {
+                    new_log_probs,
+                    old_log_probs: mb.old_log_probs,
+                    advantages: mb.advantages,
+                    values: out.value,
+                    old_values: mb.old_values,
+                    returns: mb.returns,
+                    log_std,
+                    complexity_cost: cost,
+                },
+            );
+            if let Some(cost) = complexity_cost {
+                sums.kl_bnn += f64::from(cost.into_scalar::<f32>());
             }
             let loss_value = loss.clone().into_scalar::<f32>();
             anyhow::ensure!(
@@ -413,7 +505,7 @@ pub fn update(
                 .into_scalar::<f32>();
             let clipfrac = (ratio - 1.0)
                 .abs()
-                .greater_elem(clip)
+                .greater_elem(cfg.clip)
                 .float()
                 .mean()
                 .into_scalar::<f32>();
@@ -463,6 +555,104 @@ mod tests {
         // Without a done the last value bootstraps.
         let (adv, _) = gae(&[1.0], &[0.5], &[false], &[7.0], 1, 0.9, 0.5);
         assert!((adv[0] - (1.0 + 6.3 - 0.5)).abs() < 1e-5);
+    }
+
+    #[test]
+    fn each_loss_term_has_its_hand_computed_value_sign_and_coefficient() {
+        let device = Device::flex().autodiff();
+        let t = |v: Vec<f32>| tensor(v.clone(), [v.len()], &device);
+        let cfg = TrainConfig {
+            clip: 0.2,
+            value_coef: 0.5,
+            entropy_coef: 0.01,
+            clip_value: true,
+            ..TrainConfig::default()
+        };
+        let log_std = t(vec![-0.5, 0.0]).require_grad();
+        let values = t(vec![1.0, 0.0]).require_grad();
+        let inputs = |cost: Option<f32>| LossInputs {
+            // Ratios 1.5 and 0.9 on advantages +1 and −2.
+            new_log_probs: t(vec![1.5f32.ln(), 0.9f32.ln()]),
+            old_log_probs: t(vec![0.0, 0.0]),
+            advantages: t(vec![1.0, -2.0]),
+            values: values.clone(),
+            old_values: t(vec![0.5, 0.5]),
+            returns: t(vec![2.0, 0.0]),
+            log_std: log_std.clone(),
+            complexity_cost: cost.map(|c| (move || t(vec![c]), 1e-3)),
+        };
+        let scalar = |x: Tensor<1>| f64::from(x.into_scalar::<f32>());
+        let out = minibatch_loss(&cfg, inputs(None));
+        // Policy: max(−A·r, −A·clip(r)) = max(−1.5, −1.2) and max(1.8, 1.8): mean 0.3.
+        assert!((scalar(out.policy_loss.clone()) - 0.3).abs() < 1e-6);
+        // Value: V clipped to 0.5 ± 0.2 gives 0.7 and 0.3; errors max(1, 1.69), max(0, 0.09);
+        // ½ · mean = 0.445.
+        assert!((scalar(out.value_loss.clone()) - 0.445).abs() < 1e-6);
+        // Entropy: Σ (log σ + ½ ln(2πe)) = −0.5 + ln(2πe).
+        let entropy = -0.5 + (2.0 * std::f64::consts::PI * std::f64::consts::E).ln();
+        assert!((scalar(out.entropy.clone()) - entropy).abs() < 1e-5);
+        let total = 0.3 + 0.5 * 0.445 - 0.01 * entropy;
+        assert!((scalar(out.loss.clone()) - total).abs() < 1e-5);
+        assert!(out.complexity_cost.is_none());
+        // A larger σ lowers the loss by the entropy coefficient per unit of log σ.
+        let grads = out.loss.backward();
+        let g = log_std.grad(&grads).unwrap().into_data();
+        assert_eq!(g.try_to_vec::<f32>().unwrap(), vec![-0.01, -0.01]);
+        // Both value errors are on the clipped side, beyond the clip: no value gradient.
+        let g = values.grad(&grads).unwrap().into_data();
+        assert_eq!(g.try_to_vec::<f32>().unwrap(), vec![0.0, 0.0]);
+
+        // The complexity cost joins the loss times its coefficient (kl_coef).
+        let with_cost = minibatch_loss(&cfg, inputs(Some(100.0)));
+        assert!((scalar(with_cost.loss) - (total + 0.1)).abs() < 1e-5);
+        assert_eq!(with_cost.complexity_cost.map(scalar), Some(100.0));
+
+        // Unclipped value loss: ½ · mean((V − R)²) = ½ · ½, and its gradient value_coef·(V − R)/B.
+        let plain = TrainConfig {
+            clip_value: false,
+            ..cfg.clone()
+        };
+        let out = minibatch_loss(&plain, inputs(None));
+        assert!((scalar(out.value_loss.clone()) - 0.25).abs() < 1e-6);
+        let grads = out.loss.backward();
+        let g = values.grad(&grads).unwrap().into_data();
+        assert_eq!(g.try_to_vec::<f32>().unwrap(), vec![-0.25, 0.0]);
+    }
+
+    #[test]
+    fn advantages_are_normalised_over_the_rollout_and_returns_are_not() {
+        let mut r = Rollout::new(2);
+        r.steps = 2;
+        r.rewards = vec![1.0, -3.0, 0.5, 2.0];
+        r.values = vec![0.2, 0.1, -0.4, 0.3];
+        r.dones = vec![false, true, false, false];
+        r.last_values = vec![1.0, -1.0];
+        let mut cfg = TrainConfig {
+            gamma: 0.9,
+            gae_lambda: 0.8,
+            normalize_advantages: false,
+            ..TrainConfig::default()
+        };
+        let (raw, raw_ret) = advantages_and_returns(&r, &cfg);
+        let (expected, expected_ret) =
+            gae(&r.rewards, &r.values, &r.dones, &[1.0, -1.0], 2, 0.9, 0.8);
+        assert_eq!((raw.clone(), raw_ret.clone()), (expected, expected_ret));
+        cfg.normalize_advantages = true;
+        let (adv, ret) = advantages_and_returns(&r, &cfg);
+        assert_eq!(ret, raw_ret, "returns come from the raw advantages");
+        let mean = adv.iter().map(|&a| f64::from(a)).sum::<f64>() / 4.0;
+        let var = adv
+            .iter()
+            .map(|&a| (f64::from(a) - mean).powi(2))
+            .sum::<f64>()
+            / 4.0;
+        assert!(
+            mean.abs() < 1e-6 && (var - 1.0).abs() < 1e-5,
+            "{mean} {var}"
+        );
+        // An affine map: the order and the ratios of differences are kept.
+        let ratio = |v: &[f32]| f64::from(v[1] - v[0]) / f64::from(v[3] - v[2]);
+        assert!((ratio(&adv) - ratio(&raw)).abs() < 1e-4);
     }
 
     #[test]
@@ -527,6 +717,69 @@ mod tests {
         )
         .unwrap();
         r
+    }
+
+    #[test]
+    fn a_timeout_bootstraps_from_the_last_observation_before_the_reset() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut c =
+            crate::rl::train::tests::tiny_config(dir.path(), crate::config::PolicyKind::Dsrnn);
+        c.sim.time_limit_s = 1.0; // 4 steps of 0.25 s: every episode times out at step 4
+        let gamma = 0.9;
+        let device = Device::flex();
+        let model = crate::rl::train::new_model(&c, &device);
+        let new_envs = || {
+            let mut e = crate::rl::envs::TrainEnvs::new(&c).unwrap();
+            e.reset_all().unwrap();
+            e
+        };
+        let (mut envs, n) = (new_envs(), c.train.envs);
+        let mut agent = Agent::new(model.clone(), device.clone(), n);
+        let mut r = Rollout::new(n);
+        let (mut keep, mut ended, mut acting) = (vec![false; n], Vec::new(), 0.0);
+        r.collect(
+            4,
+            &mut envs,
+            &mut agent,
+            &mut keep,
+            None,
+            gamma,
+            1.0,
+            &mut ended,
+            &mut acting,
+        )
+        .unwrap();
+
+        // The same four steps by hand, with the environment's own rewards.
+        let mut envs = new_envs();
+        let mut agent = Agent::new(model, device, n);
+        let (mut keep, mut decision, mut step) =
+            (vec![false; n], Decision::default(), StepResult::default());
+        let mut rewards = Vec::new();
+        for _ in 0..4 {
+            agent.act(&envs.obs, &keep, None, &mut decision);
+            envs.step(&decision.actions, &mut step).unwrap();
+            rewards.extend_from_slice(&step.rewards);
+            keep = step.dones.iter().map(|d| !d).collect();
+        }
+        assert!(step.timeouts.iter().all(|&t| t), "{:?}", step.timeouts);
+        assert!(
+            r.dones[3 * n..].iter().all(|&d| d),
+            "a timeout ends the episode for GAE"
+        );
+        // Steps before the timeout carry the environment's reward alone.
+        assert_eq!(r.rewards[..3 * n], rewards[..3 * n]);
+        let final_values = agent.values(&envs.final_obs, &vec![true; n]);
+        let reset_values = agent.values(&envs.obs, &vec![true; n]);
+        for e in 0..n {
+            // r + γ·V, the bootstrap rounded to f32 first as the rollout stores rewards.
+            let expected = rewards[3 * n + e] + (gamma * f64::from(final_values[e])) as f32;
+            assert_eq!(r.rewards[3 * n + e], expected, "env {e}");
+            assert_ne!(
+                final_values[e], reset_values[e],
+                "the test needs the next episode's first observation to be valued otherwise"
+            );
+        }
     }
 
     #[test]
