@@ -147,6 +147,18 @@ mod tests {
     }
 
     #[test]
+    fn the_threshold_is_strict_a_human_at_exactly_0_6_m_does_not_intrude() {
+        for (x, intrudes) in [(INTRUSION_THRESHOLD, 0), (INTRUSION_THRESHOLD - 1e-9, 1)] {
+            let mut t = IntrusionTracker::new(1);
+            t.begin_step(Vec2::ZERO, &scan(&[true]), &[human(3.0, 0)]);
+            for _ in 0..5 {
+                t.observe(&[human(x, 0)]);
+            }
+            assert_eq!(t.intrusion_steps, intrudes, "human at {x} m");
+        }
+    }
+
+    #[test]
     fn undetected_or_too_late_or_respawned_humans_do_not_count() {
         // Not detected at t.
         let mut t = IntrusionTracker::new(1);

@@ -164,6 +164,38 @@ mod tests {
     }
 
     #[test]
+    fn path_length_and_time_of_straight_walks_to_the_goal_are_the_hand_computed_ones() {
+        let mut config = Config::default();
+        config.sim.human_count = 0;
+        let mut runner = EpisodeRunner::new(&config, Scenario::Standard, false);
+        // Straight at `speed` m/s from the origin to a goal 10 m ahead: the goal counts once
+        // the robot is within its 0.3 m radius, after 9.7 m, and the whole last step counts.
+        let mut walk = |speed: f64| {
+            runner.reset(5);
+            runner.world.robot.position = Vec2::new(0.0, 0.0);
+            runner.world.robot.goal = Vec2::new(0.0, 10.0);
+            while runner.step(Vec2::new(0.0, speed)).is_none() {}
+            runner.finish(0, 5)
+        };
+        let fast = walk(1.0); // 0.25 m per step: ⌈9.7 / 0.25⌉ = 39 steps
+        assert_eq!((fast.outcome, fast.steps), (Outcome::Success, 39));
+        assert!((fast.time_s - 9.75).abs() < 1e-12 && (fast.path_length - 9.75).abs() < 1e-9);
+        let slow = walk(0.5); // 0.125 m per step: ⌈9.7 / 0.125⌉ = 78 steps
+        assert_eq!((slow.outcome, slow.steps), (Outcome::Success, 78));
+        assert!((slow.time_s - 19.5).abs() < 1e-12 && (slow.path_length - 9.75).abs() < 1e-9);
+        // A command above v_max (1 m/s) is rescaled to it, and so is the path length.
+        let capped = walk(3.0);
+        assert_eq!(capped.steps, 39);
+        assert!((capped.path_length - 9.75).abs() < 1e-9);
+        // NT and PL are means over the successful episodes.
+        let s = crate::eval::metrics::summarize(&[fast, slow]);
+        assert!(
+            (s.nt_s.unwrap() - 14.625).abs() < 1e-12 && (s.pl_m.unwrap() - 9.75).abs() < 1e-9,
+            "{s:?}"
+        );
+    }
+
+    #[test]
     fn episodes_are_reproducible_and_independent_of_runner_history() {
         let config = Config::default();
         let mut p = policy::build(&config).unwrap();

@@ -443,6 +443,88 @@ mod tests {
         assert_eq!(b.crowd_sizes(), vec![1, 1, 1]);
     }
 
+    /// One environment whose robot stands at the origin with its goal 10 m below, and one
+    /// human 2 m to its right walking left at 1 m/s (humans ignore the robot).
+    fn scripted_scene(c: &Config) -> TrainEnvs {
+        let mut e = envs(c);
+        let world = &mut e.envs[0].world;
+        world.robot.position = Vec2::new(0.0, 0.0);
+        world.robot.goal = Vec2::new(0.0, -10.0);
+        let human = &mut world.humans[0];
+        (human.position, human.velocity) = (Vec2::new(2.0, 0.0), Vec2::new(-1.0, 0.0));
+        (human.goal, human.v_pref) = (Vec2::new(-20.0, 0.0), 1.0);
+        e
+    }
+
+    #[test]
+    fn a_real_step_reward_is_r_pred_of_the_next_observation_plus_the_potential() {
+        let mut c = config();
+        (c.train.envs, c.sim.human_count, c.sensor.fov_deg) = (1, 1, 360.0);
+        let mut e = scripted_scene(&c);
+        let mut out = StepResult::default();
+        // Step 1: the robot waits (no progress); the human reaches x = 1.75. Its first
+        // displacement runs from where it spawned, so its prediction is not checked here.
+        e.step(&[0.0, 0.0], &mut out).unwrap();
+        // Step 2: the robot moves 0.25 m toward its goal, to (0, −0.25); the human reaches
+        // x = 1.5, and constant velocity predicts x = 1.25, 1.0, 0.75, 0.5, … at k = 1, 2, …
+        e.step(&[0.0, -1.0], &mut out).unwrap();
+        let human = e.envs[0].world.humans[0].position;
+        assert!((human - Vec2::new(1.5, 0.0)).norm() < 1e-9, "{human:?}");
+        let robot = e.envs[0].world.robot.position;
+        assert!((robot - Vec2::new(0.0, -0.25)).norm() < 1e-9, "{robot:?}");
+        let track = e
+            .builder
+            .predicted_track(0, 0)
+            .expect("the human is predicted");
+        for (k, p) in track.iter().take(4).enumerate() {
+            let x = 1.5 - 0.25 * (k + 1) as f64;
+            assert!(
+                (f64::from(p[0]) - x).abs() < 1e-5 && p[1].abs() < 1e-5,
+                "{track:?}"
+            );
+        }
+        // |(0.75, 0) − robot| = 0.79 m, |(0.5, 0) − robot| = 0.56 m < 0.6 m: the first
+        // predicted position inside pred_radius is k = 4, R_pred = −10 / 2⁴. The smallest gap,
+        // 1.52 − 0.6 = 0.92 m, is outside the 0.5 m danger zone. R_pot = 1.5 · 0.25.
+        let expected = -10.0 / 16.0 + 1.5 * 0.25;
+        assert!(
+            (f64::from(out.rewards[0]) - expected).abs() < 1e-5,
+            "{:?}",
+            out.rewards
+        );
+
+        // Without the prediction term only the potential is left.
+        c.reward.use_prediction = false;
+        let mut e = scripted_scene(&c);
+        e.step(&[0.0, 0.0], &mut out).unwrap();
+        e.step(&[0.0, -1.0], &mut out).unwrap();
+        assert!(
+            (f64::from(out.rewards[0]) - 0.375).abs() < 1e-5,
+            "{:?}",
+            out.rewards
+        );
+    }
+
+    #[test]
+    fn a_human_the_sensor_does_not_detect_adds_no_prediction_penalty() {
+        let mut c = config();
+        (c.train.envs, c.sim.human_count) = (1, 1);
+        // The robot heads for its goal straight down; a 90° field of view does not see the
+        // human on its right.
+        c.sensor.fov_deg = 90.0;
+        let mut e = scripted_scene(&c);
+        e.envs[0].world.robot.heading = -std::f64::consts::FRAC_PI_2;
+        let mut out = StepResult::default();
+        e.step(&[0.0, -1.0], &mut out).unwrap();
+        e.step(&[0.0, -1.0], &mut out).unwrap();
+        assert!(e.envs[0].scan.humans.is_empty(), "{:?}", e.envs[0].scan);
+        assert!(
+            (f64::from(out.rewards[0]) - 0.375).abs() < 1e-5,
+            "{:?}",
+            out.rewards
+        );
+    }
+
     #[test]
     fn ended_episodes_reset_into_the_next_training_episode() {
         let mut c = config();

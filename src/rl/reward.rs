@@ -131,6 +131,35 @@ mod tests {
     }
 
     #[test]
+    fn the_danger_zone_and_the_prediction_radius_are_strict_limits() {
+        let c = RewardConfig::default();
+        // A gap of exactly danger_dist (0.5 m) is outside the zone: the potential term applies.
+        let at = StepFacts {
+            min_gap: 0.5,
+            ..facts()
+        };
+        assert!((reward(&c, &at) - 0.3).abs() < 1e-12);
+        let inside = StepFacts {
+            min_gap: 0.5 - 1e-12,
+            ..facts()
+        };
+        assert!((reward(&c, &inside) - danger_penalty(&c, 0.5)).abs() < 1e-9);
+        // A predicted position exactly pred_radius away does not count; just inside it does.
+        let c = RewardConfig {
+            pred_radius: 0.5,
+            ..c
+        };
+        let mut track = [[10.0f32, 10.0]; HORIZON];
+        track[0] = [0.5, 0.0];
+        assert_eq!(prediction_penalty(&c, Vec2::ZERO, [track].into_iter()), 0.0);
+        track[0] = [0.499_99, 0.0];
+        assert_eq!(
+            prediction_penalty(&c, Vec2::ZERO, [track].into_iter()),
+            -5.0
+        );
+    }
+
+    #[test]
     fn potential_rewards_progress_toward_the_goal() {
         let c = RewardConfig::default();
         assert!((reward(&c, &facts()) - 1.5 * 0.2).abs() < 1e-12);
