@@ -342,8 +342,39 @@ mod tests {
         p
     }
 
+    /// Numeric attribute `name` of an SVG element's text.
+    fn attr(element: &str, name: &str) -> f64 {
+        let value = element.split(&format!(" {name}=\"")).nth(1).unwrap();
+        value.split('"').next().unwrap().parse().unwrap()
+    }
+
+    /// (cx, cy) of every `<element>` (a circle) filled with `colour`, in drawing order.
+    fn points(svg: &str, element: &str, colour: &str) -> Vec<(f64, f64)> {
+        svg.split(&format!("<{element}"))
+            .skip(1)
+            .filter(|c| c.contains(&format!("fill=\"{colour}\"")))
+            .map(|c| (attr(c, "cx"), attr(c, "cy")))
+            .collect()
+    }
+
+    /// (x, y, width, height) of every `<rect>` filled with `colour`, in drawing order.
+    fn rects(svg: &str, colour: &str) -> Vec<(f64, f64, f64, f64)> {
+        svg.split("<rect")
+            .skip(1)
+            .filter(|c| c.contains(&format!("fill=\"{colour}\"")))
+            .map(|c| {
+                (
+                    attr(c, "x"),
+                    attr(c, "y"),
+                    attr(c, "width"),
+                    attr(c, "height"),
+                )
+            })
+            .collect()
+    }
+
     #[test]
-    fn the_sweep_figure_has_a_line_per_policy_and_the_blink_figure_bars() {
+    fn the_sweep_figure_puts_each_point_at_its_fov_and_sr_and_the_blink_figure_its_bars() {
         let dir = tempfile::tempdir().unwrap();
         let body = "\
 orca,standard,270.0,500,0,64.0,60.0,68.0,30.0,6.0,14.0,16.0,8.0,0.4,,,,,,,,10.0,,
@@ -358,10 +389,34 @@ bnbrl_plus,blink,270.0,500,0,75.0,71.0,79.0,20.0,5.0,14.8,20.4,5.0,0.4,-5.0,5.0,
         for label in ["orca", "bnbrl_plus", "SR (%)", "ITR (%)", "FoV (°)"] {
             assert!(svg.contains(label), "{label}");
         }
+        // The SR panel comes first: orca's points (grey) at 120° / 40 % and 270° / 64 %,
+        // BNBRL+'s (brown) at 270° / 80 %, on one scale.
+        let orca = points(&svg, "circle", "#5A5A5A");
+        let ours = points(&svg, "circle", "#966428");
+        let ((x120, y40), (x270, y64), (xb, y80)) = (orca[0], orca[1], ours[0]);
+        assert!(x120 < x270 && (xb - x270).abs() <= 1.0, "{orca:?} {ours:?}");
+        let px_per_pct = (y40 - y64) / 24.0;
+        assert!(px_per_pct > 1.0, "SR rises upward: {orca:?}");
+        assert!((y80 - (y64 - 16.0 * px_per_pct)).abs() <= 1.5, "{ours:?}");
+        // 150° of FoV between the two orca points.
+        let px_per_deg = (x270 - x120) / 150.0;
+        assert!(px_per_deg > 1.0);
+
         let out = dir.path().join("blink.svg");
         plot_blink(&rows, &out).unwrap();
         let svg = std::fs::read_to_string(&out).unwrap();
         assert!(svg.contains("bnbrl_plus") && svg.contains("paper, blink"));
+        // BNBRL+'s bars: standard = blink − Δ = 75 − (−5) = 80 %, blink 75 %, from one
+        // baseline.
+        let (standard, blink) = (rects(&svg, "#7896C8")[0], rects(&svg, "#1E3CA0")[0]);
+        assert!(
+            (standard.1 + standard.3 - (blink.1 + blink.3)).abs() <= 1.0,
+            "one baseline"
+        );
+        assert!(
+            (standard.3 / blink.3 - 80.0 / 75.0).abs() < 0.02,
+            "{standard:?} {blink:?}"
+        );
         // Rows of only one scenario say what is missing.
         let only_blink: Vec<EvalRow> = rows
             .iter()

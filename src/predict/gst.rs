@@ -1609,11 +1609,11 @@ mod tests {
         set
     }
 
-    /// The shipped model is a better probabilistic predictor than constant velocity (lower
-    /// NLL), meets the absolute accuracy targets, and its means stay within 10 % of constant
-    /// velocity's ADE. It does not beat constant velocity's ADE yet (issue 3 stays open for that).
+    /// On held-out windows the shipped model beats constant velocity both in its means (lower
+    /// ADE) and as a probabilistic predictor (lower NLL), and meets the absolute accuracy
+    /// targets (ADE ≤ 0.15 m, FDE ≤ 0.30 m).
     #[test]
-    fn shipped_weights_beat_constant_velocity_in_nll_on_held_out_windows() {
+    fn shipped_weights_beat_constant_velocity_in_ade_and_nll_on_held_out_windows() {
         let config = crate::config::Config::default();
         let mut pc = config.predictor.clone();
         pc.weights = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(&pc.weights);

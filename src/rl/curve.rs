@@ -174,15 +174,40 @@ pub fn write_learning_curve(
 mod tests {
     use super::*;
 
+    /// The points of every `<polyline>` of `svg` stroked in `colour` (`#RRGGBB`), in pixels.
+    fn polylines(svg: &str, colour: &str) -> Vec<Vec<(f64, f64)>> {
+        svg.split("<polyline")
+            .skip(1)
+            .filter(|p| p.contains(&format!("stroke=\"{colour}\"")))
+            .map(|p| {
+                let points = p
+                    .split("points=\"")
+                    .nth(1)
+                    .unwrap()
+                    .split('"')
+                    .next()
+                    .unwrap();
+                points
+                    .split_whitespace()
+                    .map(|xy| {
+                        let (x, y) = xy.split_once(',').unwrap();
+                        (x.parse().unwrap(), y.parse().unwrap())
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+
     #[test]
-    fn curve_draws_every_series_and_rejects_an_empty_log() {
+    fn curve_draws_every_series_where_its_data_are_and_rejects_an_empty_log() {
         let dir = tempfile::tempdir().unwrap();
         let out = dir.path().join("curve.svg");
         assert!(write_learning_curve(dir.path(), &out, "t", &[]).is_err());
         std::fs::write(
             dir.path().join("progress.csv"),
             "update,global_step,success_rate,collision_rate,timeout_rate\n\
-             1,480,NaN,NaN,NaN\n2,960,0.25,0.5,0.25\n3,1440,0.5,0.25,0.25\n",
+             1,480,NaN,NaN,NaN\n2,960,0.25,0.5,0.25\n3,1440,0.5,0.25,0.25\n\
+             4,1920,0.75,0.25,0.0\n",
         )
         .unwrap();
         std::fs::write(
@@ -192,6 +217,54 @@ mod tests {
         .unwrap();
         write_learning_curve(dir.path(), &out, "t", &[]).unwrap();
         let svg = std::fs::read_to_string(&out).unwrap();
+        // The success line (green): its three finite points (the NaN of update 1 left out),
+        // equally spaced in steps, rising by equal steps of 0.25.
+        let lines = polylines(&svg, "#00823C");
+        let success = lines
+            .iter()
+            .find(|l| l.len() == 3)
+            .unwrap_or_else(|| panic!("{lines:?}"));
+        let [(x0, y0), (x1, y1), (x2, y2)] = [success[0], success[1], success[2]];
+        assert!((x1 - x0 - (x2 - x1)).abs() <= 1.0 && x1 > x0, "{success:?}");
+        assert!(y1 < y0 && (y0 - y1 - (y1 - y2)).abs() <= 1.0, "{success:?}");
+        // One unit of rate is 4 steps of 0.25: the pixels per unit, for the other series.
+        let per_unit = (y0 - y2) / 0.5;
+        // Collision (red) falls from 0.5 to 0.25 and stays; timeout (grey) ends at 0.
+        let collision = polylines(&svg, "#C81E1E");
+        let collision = collision.iter().find(|l| l.len() == 3).unwrap();
+        assert!(
+            (collision[0].1 - (y0 - 0.25 * per_unit)).abs() <= 1.0,
+            "{collision:?}"
+        );
+        assert!((collision[1].1 - y0).abs() <= 1.0 && (collision[2].1 - y0).abs() <= 1.0);
+        let timeout = polylines(&svg, "#787878");
+        let timeout = timeout.iter().find(|l| l.len() == 3).unwrap();
+        assert!(
+            (timeout[2].1 - (y0 + 0.25 * per_unit)).abs() <= 1.0,
+            "{timeout:?}"
+        );
+        // The validation point: at step 960 and SR 0.4.
+        // The first blue circle is the data point; the legend's is drawn after the series.
+        let circle = svg
+            .split("<circle")
+            .find(|c| c.contains("fill=\"#1E50C8\""))
+            .expect("a validation circle");
+        let attr = |name: &str| -> f64 {
+            circle
+                .split(&format!("{name}=\""))
+                .nth(1)
+                .unwrap()
+                .split('"')
+                .next()
+                .unwrap()
+                .parse()
+                .unwrap()
+        };
+        assert!((attr("cx") - x0).abs() <= 1.0, "{circle}");
+        assert!(
+            (attr("cy") - (y0 - 0.15 * per_unit)).abs() <= 1.0,
+            "{circle}"
+        );
         for label in ["success", "collision", "timeout", "validation"] {
             assert!(svg.contains(label), "{label}");
         }
