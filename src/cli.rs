@@ -719,7 +719,7 @@ fn run_eval(args: &EvalArgs) -> Result<()> {
         )
     };
     say!(
-        "{episodes}, {:.2} s on {} thread(s). Paper SR: SPEC §9 (seed Fig. 2 / Table I).",
+        "{episodes}, {:.2} s on {} thread(s). Paper SR: docs/design.md §9 (the paper's Fig. 2 / Table I).",
         elapsed,
         if config.eval.threads == 0 {
             rayon::current_num_threads()
