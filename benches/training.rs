@@ -14,9 +14,10 @@ use std::time::Duration;
 
 use bnbrl::config::{Config, PolicyKind, PredictorKind};
 use bnbrl::policy::learned::{Agent, Decision};
+use bnbrl::policy::net::ActorCritic;
 use bnbrl::rl::envs::TrainEnvs;
 use bnbrl::rl::ppo::{self, Rollout};
-use bnbrl::rl::train::{TrainOptions, new_model, train};
+use bnbrl::rl::train::{TrainOptions, train};
 use bnbrl::sim::seeds::rng_from;
 use burn::optim::AdamConfig;
 use burn::prelude::*;
@@ -35,7 +36,7 @@ fn rollout(c: &Config) -> Rollout {
     let mut envs = TrainEnvs::new(c).unwrap();
     envs.reset_all().unwrap();
     let n = envs.len();
-    let model = new_model(c, &device);
+    let model = ActorCritic::from_config(c, &device);
     let noise = model.draw_weight_noise(&mut rng_from(5, 6));
     let mut agent = Agent::new(model, device, n);
     agent.set_weight_noise(noise);
@@ -66,7 +67,7 @@ fn learning(c: &mut Criterion) {
         let complexity = ppo::ComplexityTerm::from_config(&cfg.policy.bayes);
         let r = rollout(&cfg);
         let device = Device::flex();
-        let model = new_model(&cfg, &device);
+        let model = ActorCritic::from_config(&cfg, &device);
         let noise = model.draw_weight_noise(&mut rng_from(5, 6));
         let mut agent = Agent::new(model, device, 16);
         agent.set_weight_noise(noise);
@@ -82,7 +83,7 @@ fn learning(c: &mut Criterion) {
             b.iter_batched(
                 || {
                     (
-                        new_model(&cfg, &ad),
+                        ActorCritic::from_config(&cfg, &ad),
                         AdamConfig::new().init(),
                         rng_from(3, 4),
                     )

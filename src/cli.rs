@@ -636,7 +636,7 @@ fn run_eval(args: &EvalArgs) -> Result<()> {
         .networks
         .iter()
         .map(|dir| {
-            crate::rl::train::load_model(
+            crate::policy::net::ActorCritic::load(
                 &config,
                 &dir.join("model.bpk"),
                 &burn::prelude::Device::flex(),
@@ -1007,7 +1007,7 @@ fn run_average(args: &AverageArgs) -> Result<()> {
             (dir, config),
             "only networks of one architecture average",
         )?;
-        networks.push(crate::rl::train::load_model(
+        networks.push(crate::policy::net::ActorCritic::load(
             config,
             &dir.join("model.bpk"),
             &device,

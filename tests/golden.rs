@@ -282,7 +282,8 @@ fn a_short_bnbrl_plus_training_run_has_pinned_losses_and_weights() {
 
     let trained = bnbrl::config::Config::load(&run.join("config.toml")).unwrap();
     let model =
-        bnbrl::rl::train::load_model(&trained, &run.join("model.bpk"), &Device::flex()).unwrap();
+        bnbrl::policy::net::ActorCritic::load(&trained, &run.join("model.bpk"), &Device::flex())
+            .unwrap();
     let weights = weight_summary(&model);
     let tensor_fields = |col: &str| match col {
         "tensor" | "shape" => Field::Exact,

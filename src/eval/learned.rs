@@ -179,7 +179,7 @@ mod tests {
             validate: None,
         };
         train(&c, opts).unwrap();
-        let model = crate::rl::train::load_model(
+        let model = crate::policy::net::ActorCritic::load(
             &c,
             &dir.path().join("model.bpk"),
             &burn::prelude::Device::flex(),
@@ -217,7 +217,7 @@ mod tests {
             },
         )
         .unwrap();
-        let model = crate::rl::train::load_model(
+        let model = crate::policy::net::ActorCritic::load(
             &c,
             &dir.join("model.bpk"),
             &burn::prelude::Device::flex(),

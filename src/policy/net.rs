@@ -315,6 +315,56 @@ pub struct ActorCritic {
     mean_bound: f64,
 }
 
+/// Construction and loading from a run's configuration.
+impl ActorCritic {
+    /// A freshly initialised network for the config's policy (weights from `train.seed`).
+    pub fn from_config(config: &crate::config::Config, device: &Device) -> ActorCritic {
+        crate::nn::seeded_init(
+            ActorCritic::new(
+                config.policy.kind,
+                &config.policy.net.widths(),
+                config.policy.net.log_std_init,
+                config.policy.bayes.rho_init,
+                config.sim.human_count,
+                device,
+            )
+            .with_mean_bound(if config.policy.net.squash_mean {
+                config.sim.robot_v_max
+            } else {
+                0.0
+            }),
+            config.train.seed,
+        )
+    }
+
+    /// Loads weights for `config`'s network, with errors naming the file and what was
+    /// expected.
+    pub fn load(
+        config: &crate::config::Config,
+        path: &std::path::Path,
+        device: &Device,
+    ) -> anyhow::Result<ActorCritic> {
+        anyhow::ensure!(
+            path.exists(),
+            "policy weights not found at {} (expected a burnpack file written by `bnbrl train`)",
+            path.display()
+        );
+        let w = config.policy.net.widths();
+        Self::from_config(config, device)
+            .try_load_file(path)
+            .map_err(|e| {
+                anyhow::anyhow!(
+                    "policy weights at {} do not fit a `{}` network with {} human slots and \
+                     widths {:?}: {e}",
+                    path.display(),
+                    config.policy.kind.name(),
+                    config.sim.human_count,
+                    w
+                )
+            })
+    }
+}
+
 impl ActorCritic {
     /// A freshly initialised network for `kind` with `humans` slots (weights from the
     /// device's generator; re-seed with [`crate::nn::seeded_init`]). `rho_init`: initial ρ of

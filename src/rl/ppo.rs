@@ -700,7 +700,7 @@ mod tests {
         let mut envs = crate::rl::envs::TrainEnvs::new(c).unwrap();
         envs.reset_all().unwrap();
         let n = envs.len();
-        let model = crate::rl::train::new_model(c, &device);
+        let model = crate::policy::net::ActorCritic::from_config(c, &device);
         let mut agent = Agent::new(model, device, n);
         let mut r = Rollout::new(n);
         let (mut keep, mut ended, mut acting) = (vec![false; n], Vec::new(), 0.0);
@@ -727,7 +727,7 @@ mod tests {
         c.sim.time_limit_s = 1.0; // 4 steps of 0.25 s: every episode times out at step 4
         let gamma = 0.9;
         let device = Device::flex();
-        let model = crate::rl::train::new_model(&c, &device);
+        let model = crate::policy::net::ActorCritic::from_config(&c, &device);
         let new_envs = || {
             let mut e = crate::rl::envs::TrainEnvs::new(&c).unwrap();
             e.reset_all().unwrap();
@@ -814,7 +814,7 @@ mod tests {
         let ad = Device::flex().autodiff();
         let mut optim = burn::optim::AdamConfig::new().init();
         let err = update(
-            crate::rl::train::new_model(&c, &ad),
+            crate::policy::net::ActorCritic::from_config(&c, &ad),
             &mut optim,
             &r,
             &c.train,
@@ -850,7 +850,7 @@ mod tests {
             crate::rl::train::tests::tiny_config(dir.path(), crate::config::PolicyKind::GstHhAttn);
         let r = mean_action_rollout(&c, 3, 1.0);
         let ad = Device::flex().autodiff();
-        let model = crate::rl::train::new_model(&c, &ad);
+        let model = crate::policy::net::ActorCritic::from_config(&c, &ad);
         let mb = gather(&r, &[0, 1], &r.rewards, &r.rewards, model.state_dim(), &ad);
         let out = model.forward(&mb.input, mb.state, None);
         let loss = (out.mean.sum() + out.value.sum()) * 100.0;
@@ -897,7 +897,7 @@ mod tests {
             let mut envs = crate::rl::envs::TrainEnvs::new(&c).unwrap();
             envs.reset_all().unwrap();
             let n = envs.len();
-            let model = crate::rl::train::new_model(&c, &device);
+            let model = crate::policy::net::ActorCritic::from_config(&c, &device);
             let sample = model.draw_weight_noise(&mut crate::sim::seeds::rng_from(3, 0));
             let mut agent = Agent::new(model.clone(), device.clone(), n);
             agent.set_weight_noise(sample.clone());

@@ -243,45 +243,6 @@ fn save_best(
     crate::files::write_atomic(&paths.best_record, toml::to_string(best)?)
 }
 
-/// A freshly initialised network for the config's policy.
-pub fn new_model(config: &Config, device: &Device) -> ActorCritic {
-    crate::nn::seeded_init(
-        ActorCritic::new(
-            config.policy.kind,
-            &config.policy.net.widths(),
-            config.policy.net.log_std_init,
-            config.policy.bayes.rho_init,
-            config.sim.human_count,
-            device,
-        )
-        .with_mean_bound(if config.policy.net.squash_mean {
-            config.sim.robot_v_max
-        } else {
-            0.0
-        }),
-        config.train.seed,
-    )
-}
-
-/// Loads weights for `config`'s network, with errors naming the file and what was expected.
-pub fn load_model(config: &Config, path: &Path, device: &Device) -> Result<ActorCritic> {
-    anyhow::ensure!(
-        path.exists(),
-        "policy weights not found at {} (expected a burnpack file written by `bnbrl train`)",
-        path.display()
-    );
-    let w = config.policy.net.widths();
-    new_model(config, device).try_load_file(path).map_err(|e| {
-        anyhow::anyhow!(
-            "policy weights at {} do not fit a `{}` network with {} human slots and widths {:?}: {e}",
-            path.display(),
-            config.policy.kind.name(),
-            config.sim.human_count,
-            w
-        )
-    })
-}
-
 fn rates(recent: &VecDeque<EpisodeEnd>) -> (f64, f64, f64, f64, f64) {
     if recent.is_empty() {
         return (f64::NAN, f64::NAN, f64::NAN, f64::NAN, f64::NAN);
@@ -488,7 +449,7 @@ fn train_stage(
 
     let device = crate::nn::compute_device(t.device)?.autodiff();
     device.seed(t.seed);
-    let mut model = new_model(config, &device);
+    let mut model = ActorCritic::from_config(config, &device);
     let mut optim = AdamConfig::new()
         .with_epsilon(t.adam_eps as f32)
         .with_grad_clipping(
@@ -538,7 +499,7 @@ fn train_stage(
             saved.train.seed,
             saved.train.seed
         );
-        model = load_model(config, &paths.checkpoint_model, &device)?;
+        model = ActorCritic::load(config, &paths.checkpoint_model, &device)?;
         optim = optim.load(&paths.checkpoint_optim).map_err(|e| {
             anyhow::anyhow!(
                 "cannot load optimizer state {}: {e}",
@@ -932,7 +893,7 @@ pub(crate) mod tests {
         use crate::policy::features::Observations;
         use crate::policy::net::SeqInput;
         let device = Device::flex();
-        let model = load_model(config, path, &device).unwrap();
+        let model = ActorCritic::load(config, path, &device).unwrap();
         let mut steps = Vec::new();
         for t in 0..3 {
             let mut o =
