@@ -1,8 +1,11 @@
 //! bnbrl: belief-aided navigation among humans in LiDAR blind spots.
 //!
 //! Modules follow the mission's data flow, each depending only on the ones before it:
-//! `config → sim → sensor → predict → belief → nn → policy → rl → eval → cli` (`files` and
-//! `progress` are utilities for all).
+//! `config → sim → sensor → nn → predict → belief → policy → rl → eval → cli` (`nn`, the
+//! neural building blocks, comes before the predictor that is built from them; `files` and
+//! `progress` are utilities for all; `test_support` holds the unit tests' shared fixtures).
+//! One dependency still runs backwards: `predict::data` drives its episodes with
+//! `policy::orca::OrcaRobot`.
 
 pub mod belief;
 pub mod cli;
@@ -16,3 +19,5 @@ pub mod progress;
 pub mod rl;
 pub mod sensor;
 pub mod sim;
+#[cfg(test)]
+mod test_support;

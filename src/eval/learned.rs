@@ -205,7 +205,7 @@ mod tests {
     }
 
     fn tiny_trained(dir: &std::path::Path, kind: PolicyKind) -> (Config, ActorCritic) {
-        let mut c = crate::rl::train::tests::tiny_config(dir, kind);
+        let mut c = crate::test_support::tiny_config(dir, kind);
         c.train.total_steps = 24;
         train(
             &c,

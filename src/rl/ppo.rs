@@ -722,8 +722,7 @@ mod tests {
     #[test]
     fn a_timeout_bootstraps_from_the_last_observation_before_the_reset() {
         let dir = tempfile::tempdir().unwrap();
-        let mut c =
-            crate::rl::train::tests::tiny_config(dir.path(), crate::config::PolicyKind::Dsrnn);
+        let mut c = crate::test_support::tiny_config(dir.path(), crate::config::PolicyKind::Dsrnn);
         c.sim.time_limit_s = 1.0; // 4 steps of 0.25 s: every episode times out at step 4
         let gamma = 0.9;
         let device = Device::flex();
@@ -785,7 +784,7 @@ mod tests {
     #[test]
     fn reward_scale_multiplies_every_stored_reward_and_nothing_else() {
         let dir = tempfile::tempdir().unwrap();
-        let c = crate::rl::train::tests::tiny_config(dir.path(), crate::config::PolicyKind::Dsrnn);
+        let c = crate::test_support::tiny_config(dir.path(), crate::config::PolicyKind::Dsrnn);
         let (plain, scaled) = (
             mean_action_rollout(&c, 4, 1.0),
             mean_action_rollout(&c, 4, 0.25),
@@ -801,8 +800,7 @@ mod tests {
     #[test]
     fn a_non_finite_loss_is_an_error_not_a_step() {
         let dir = tempfile::tempdir().unwrap();
-        let mut c =
-            crate::rl::train::tests::tiny_config(dir.path(), crate::config::PolicyKind::Dsrnn);
+        let mut c = crate::test_support::tiny_config(dir.path(), crate::config::PolicyKind::Dsrnn);
         c.train.rollout = 3;
         let mut r = mean_action_rollout(&c, 3, 1.0);
         let n = r.envs;
@@ -846,8 +844,7 @@ mod tests {
     #[test]
     fn global_clipping_scales_all_gradients_together_to_the_bound() {
         let dir = tempfile::tempdir().unwrap();
-        let c =
-            crate::rl::train::tests::tiny_config(dir.path(), crate::config::PolicyKind::GstHhAttn);
+        let c = crate::test_support::tiny_config(dir.path(), crate::config::PolicyKind::GstHhAttn);
         let r = mean_action_rollout(&c, 3, 1.0);
         let ad = Device::flex().autodiff();
         let model = crate::policy::net::ActorCritic::from_config(&c, &ad);
@@ -891,7 +888,7 @@ mod tests {
         use crate::config::PolicyKind;
         for kind in [PolicyKind::Bnbrl, PolicyKind::BnbrlPlus] {
             let dir = tempfile::tempdir().unwrap();
-            let mut c = crate::rl::train::tests::tiny_config(dir.path(), kind);
+            let mut c = crate::test_support::tiny_config(dir.path(), kind);
             c.policy.bayes.rho_init = -1.0; // noise large enough to matter
             let device = Device::flex();
             let mut envs = crate::rl::envs::TrainEnvs::new(&c).unwrap();

@@ -863,30 +863,8 @@ fn train_stage(
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
-    use crate::config::{PolicyKind, PredictorKind};
-
-    pub(crate) fn tiny_config(out: &Path, kind: PolicyKind) -> Config {
-        let mut c = Config::default();
-        c.sim.human_count = 3;
-        c.policy.kind = kind;
-        let n = &mut c.policy.net;
-        (n.human_hidden, n.human_embed, n.heads, n.rh_attn_dim) =
-            (Some(8), Some(8), Some(2), Some(8));
-        (n.robot_embed, n.gru_dim, n.head_hidden, n.edge_dim) =
-            (Some(8), Some(8), Some(8), Some(8));
-        n.belief_gru_dim = Some(8);
-        c.predictor.kind = PredictorKind::ConstVel;
-        c.train.envs = 4;
-        c.train.rollout = 6;
-        c.train.minibatches = 2;
-        c.train.epochs = 2;
-        c.train.lr = 1e-3;
-        c.train.total_steps = 4 * 6 * 4;
-        c.train.threads = 2;
-        c.train.checkpoint_every = 1;
-        c.train.out_dir = out.to_path_buf();
-        c
-    }
+    use crate::config::PolicyKind;
+    use crate::test_support::tiny_config;
 
     /// Outputs of a saved network on a fixed observation sequence (bit-exact comparison).
     fn fingerprint(config: &Config, path: &Path) -> Vec<f32> {
