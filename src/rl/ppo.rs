@@ -464,15 +464,7 @@ pub fn update(
                 let cost = move || model.complexity_cost(n, complexity.prior, device);
                 (cost, complexity.coef)
             });
-            let MinibatchLoss {
-                loss,
-                policy_loss,
-                value_loss,
-                entropy,
-                complexity_cost,
-                ratio,
-                log_ratio,
-            } = minibatch_loss(
+            let terms = minibatch_loss(
                 cfg,
                 LossInputs {
                     new_log_probs,
@@ -485,21 +477,21 @@ pub fn update(
                     complexity_cost: cost,
                 },
             );
-            if let Some(cost) = complexity_cost {
+            if let Some(cost) = terms.complexity_cost {
                 sums.kl_bnn += f64::from(cost.into_scalar::<f32>());
             }
-            let loss_value = loss.clone().into_scalar::<f32>();
+            let loss_value = terms.loss.clone().into_scalar::<f32>();
             anyhow::ensure!(
                 loss_value.is_finite(),
                 "non-finite PPO loss ({loss_value}); training stopped"
             );
-            let mut grads = GradientsParams::from_grads(loss.backward(), &model);
+            let mut grads = GradientsParams::from_grads(terms.loss.backward(), &model);
             if cfg.grad_clip == GradClip::Global && cfg.max_grad_norm > 0.0 {
                 clip_global_norm(&model, &mut grads, cfg.max_grad_norm);
             }
             model = optim.step(lr, model, grads);
-            let ratio = ratio.detach();
-            let log_ratio = log_ratio.detach();
+            let ratio = terms.ratio.detach();
+            let log_ratio = terms.log_ratio.detach();
             let approx_kl = ((ratio.clone() - 1.0) - log_ratio)
                 .mean()
                 .into_scalar::<f32>();
@@ -509,9 +501,9 @@ pub fn update(
                 .float()
                 .mean()
                 .into_scalar::<f32>();
-            sums.policy_loss += f64::from(policy_loss.into_scalar::<f32>());
-            sums.value_loss += f64::from(value_loss.into_scalar::<f32>());
-            sums.entropy += f64::from(entropy.into_scalar::<f32>());
+            sums.policy_loss += f64::from(terms.policy_loss.into_scalar::<f32>());
+            sums.value_loss += f64::from(terms.value_loss.into_scalar::<f32>());
+            sums.entropy += f64::from(terms.entropy.into_scalar::<f32>());
             sums.approx_kl += f64::from(approx_kl);
             sums.clipfrac += f64::from(clipfrac);
             count += 1.0;
