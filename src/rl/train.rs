@@ -243,19 +243,42 @@ fn save_best(
     crate::files::write_atomic(&paths.best_record, toml::to_string(best)?)
 }
 
-fn rates(recent: &VecDeque<EpisodeEnd>) -> (f64, f64, f64, f64, f64) {
-    if recent.is_empty() {
-        return (f64::NAN, f64::NAN, f64::NAN, f64::NAN, f64::NAN);
+/// Means over the last training episodes (the progress bar's and progress.csv's figures);
+/// NaN before any episode has ended.
+struct RecentEpisodes {
+    mean_return: f64,
+    /// Steps.
+    mean_length: f64,
+    success_rate: f64,
+    collision_rate: f64,
+    timeout_rate: f64,
+}
+
+impl RecentEpisodes {
+    fn of(recent: &VecDeque<EpisodeEnd>) -> Self {
+        let n = recent.len() as f64;
+        let share = |o: Outcome| {
+            if recent.is_empty() {
+                f64::NAN
+            } else {
+                recent.iter().filter(|e| e.outcome == o).count() as f64 / n
+            }
+        };
+        let mean = |f: fn(&EpisodeEnd) -> f64| {
+            if recent.is_empty() {
+                f64::NAN
+            } else {
+                recent.iter().map(f).sum::<f64>() / n
+            }
+        };
+        RecentEpisodes {
+            mean_return: mean(|e| e.episode_return),
+            mean_length: mean(|e| f64::from(e.steps)),
+            success_rate: share(Outcome::Success),
+            collision_rate: share(Outcome::Collision),
+            timeout_rate: share(Outcome::Timeout),
+        }
     }
-    let n = recent.len() as f64;
-    let count = |o: Outcome| recent.iter().filter(|e| e.outcome == o).count() as f64 / n;
-    (
-        recent.iter().map(|e| e.episode_return).sum::<f64>() / n,
-        recent.iter().map(|e| f64::from(e.steps)).sum::<f64>() / n,
-        count(Outcome::Success),
-        count(Outcome::Collision),
-        count(Outcome::Timeout),
-    )
 }
 
 /// Keeps the rows of `path` whose first column (the update) is at most `update`: rows a
@@ -763,18 +786,18 @@ fn train_stage(
         done_here += 1;
         let elapsed = started.elapsed().as_secs_f64();
         let sps = (state.global_step - steps_at_start) as f64 / elapsed.max(1e-9);
-        let (ret, len, sr, cr, tr) = rates(&state.recent);
+        let recent = RecentEpisodes::of(&state.recent);
         append_row(
             &paths.progress,
             &ProgressRow {
                 update: state.update,
                 global_step: state.global_step,
                 sps,
-                episodic_return: ret,
-                episodic_length: len,
-                success_rate: sr,
-                collision_rate: cr,
-                timeout_rate: tr,
+                episodic_return: recent.mean_return,
+                episodic_length: recent.mean_length,
+                success_rate: recent.success_rate,
+                collision_rate: recent.collision_rate,
+                timeout_rate: recent.timeout_rate,
                 policy_loss: stats.policy_loss,
                 value_loss: stats.value_loss,
                 entropy: stats.entropy,
@@ -795,11 +818,11 @@ fn train_stage(
         };
         bar.set_message(format!(
             "SR {:.0}%  return {:.2}  {:.0} steps/s{stage}",
-            100.0 * sr,
-            ret,
+            100.0 * recent.success_rate,
+            recent.mean_return,
             sps
         ));
-        last_sr = Some(sr);
+        last_sr = Some(recent.success_rate);
         if t.eval_every > 0
             && state.update.is_multiple_of(t.eval_every)
             && let Some(validate) = opts.validate.as_deref_mut()
