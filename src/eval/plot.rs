@@ -348,9 +348,9 @@ mod tests {
         value.split('"').next().unwrap().parse().unwrap()
     }
 
-    /// (cx, cy) of every `<element>` (a circle) filled with `colour`, in drawing order.
-    fn points(svg: &str, element: &str, colour: &str) -> Vec<(f64, f64)> {
-        svg.split(&format!("<{element}"))
+    /// (cx, cy) of every `<circle>` filled with `colour`, in drawing order.
+    fn circles(svg: &str, colour: &str) -> Vec<(f64, f64)> {
+        svg.split("<circle")
             .skip(1)
             .filter(|c| c.contains(&format!("fill=\"{colour}\"")))
             .map(|c| (attr(c, "cx"), attr(c, "cy")))
@@ -391,8 +391,8 @@ bnbrl_plus,blink,270.0,500,0,75.0,71.0,79.0,20.0,5.0,14.8,20.4,5.0,0.4,-5.0,5.0,
         }
         // The SR panel comes first: orca's points (grey) at 120° / 40 % and 270° / 64 %,
         // BNBRL+'s (brown) at 270° / 80 %, on one scale.
-        let orca = points(&svg, "circle", "#5A5A5A");
-        let ours = points(&svg, "circle", "#966428");
+        let orca = circles(&svg, "#5A5A5A");
+        let ours = circles(&svg, "#966428");
         let ((x120, y40), (x270, y64), (xb, y80)) = (orca[0], orca[1], ours[0]);
         assert!(x120 < x270 && (xb - x270).abs() <= 1.0, "{orca:?} {ours:?}");
         let px_per_pct = (y40 - y64) / 24.0;

@@ -256,21 +256,18 @@ struct RecentEpisodes {
 
 impl RecentEpisodes {
     fn of(recent: &VecDeque<EpisodeEnd>) -> Self {
+        if recent.is_empty() {
+            return RecentEpisodes {
+                mean_return: f64::NAN,
+                mean_length: f64::NAN,
+                success_rate: f64::NAN,
+                collision_rate: f64::NAN,
+                timeout_rate: f64::NAN,
+            };
+        }
         let n = recent.len() as f64;
-        let share = |o: Outcome| {
-            if recent.is_empty() {
-                f64::NAN
-            } else {
-                recent.iter().filter(|e| e.outcome == o).count() as f64 / n
-            }
-        };
-        let mean = |f: fn(&EpisodeEnd) -> f64| {
-            if recent.is_empty() {
-                f64::NAN
-            } else {
-                recent.iter().map(f).sum::<f64>() / n
-            }
-        };
+        let share = |o: Outcome| recent.iter().filter(|e| e.outcome == o).count() as f64 / n;
+        let mean = |f: fn(&EpisodeEnd) -> f64| recent.iter().map(f).sum::<f64>() / n;
         RecentEpisodes {
             mean_return: mean(|e| e.episode_return),
             mean_length: mean(|e| f64::from(e.steps)),
