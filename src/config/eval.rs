@@ -1,0 +1,83 @@
+//! `[eval]`: test episodes, seeds, scenario and the networks an evaluation loads.
+
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+
+use super::errors::Checker;
+use super::whole_number;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum Scenario {
+    /// The sensor works at every step.
+    Standard,
+    /// Intermittent total sensor loss (see `[blink]`).
+    Blink,
+}
+
+impl Scenario {
+    pub fn name(self) -> &'static str {
+        match self {
+            Scenario::Standard => "standard",
+            Scenario::Blink => "blink",
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EvalConfig {
+    /// Number of test episodes; episode i is the same scenario for every policy.
+    #[serde(deserialize_with = "whole_number")]
+    pub episodes: usize,
+    /// Base of the test seeds. Test episodes draw from their own seed stream, disjoint from
+    /// training and validation streams (see `sim::seeds`).
+    pub seed: u64,
+    /// Number of consecutive test seeds pooled into one evaluation: `episodes` episodes of
+    /// each of seeds `seed`, `seed + 1`, …, `seed + seed_count - 1`, with one success rate and
+    /// interval over all of them (1 = the protocol's single set of test episodes).
+    #[serde(deserialize_with = "whole_number")]
+    pub seed_count: usize,
+    pub scenario: Scenario,
+    /// Worker threads for parallel episodes; 0 uses every core.
+    #[serde(deserialize_with = "whole_number")]
+    pub threads: usize,
+    /// Training folders of the learned policy evaluated: one network, or several of one
+    /// architecture as an ensemble (their mean actions averaged). `bnbrl eval` records here
+    /// the folders it evaluated (`--checkpoint`, or the shipped model); in a config file it
+    /// stands for `--checkpoint` flags. Empty: the shipped model of `policy.kind`.
+    pub networks: Vec<PathBuf>,
+}
+
+impl Default for EvalConfig {
+    fn default() -> Self {
+        EvalConfig {
+            episodes: 500,
+            seed: 0,
+            seed_count: 1,
+            scenario: Scenario::Standard,
+            threads: 0,
+            networks: Vec::new(),
+        }
+    }
+}
+
+impl EvalConfig {
+    pub(super) fn check(&self, c: &mut Checker) {
+        c.count("eval.episodes", self.episodes, 1, 10_000_000);
+        c.count("eval.seed_count", self.seed_count, 1, 1_000);
+        let last_offset = self.seed_count.saturating_sub(1) as u64;
+        if self.seed.checked_add(last_offset).is_none() {
+            c.fail(
+                "eval.seed",
+                format!("{}", self.seed),
+                format!(
+                    "a seed that leaves room for eval.seed_count = {} consecutive seeds",
+                    self.seed_count
+                ),
+            );
+        }
+        c.count("eval.threads", self.threads, 0, 1024);
+    }
+}
