@@ -12,16 +12,16 @@ static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 use bnbrl::config::{Config, GstConfig};
 use bnbrl::predict::const_vel::ConstantVelocity;
 use bnbrl::predict::gst::{GstPredictor, cpu_device};
-use bnbrl::predict::{Observed, Prediction, Predictor};
+use bnbrl::predict::{ObservationWindows, Prediction, Predictor};
 use criterion::{Criterion, criterion_group, criterion_main};
 
 /// 16 scenes of 20 humans from real episodes at FoV 270°, with their real visibility
 /// (`all_visible = false`, what RL sees) or with every human visible (the worst case).
-fn batch(all_visible: bool) -> Observed {
+fn batch(all_visible: bool) -> ObservationWindows {
     let config = Config::default();
-    let mut obs = Observed::new(16, config.sim.human_count);
+    let mut obs = ObservationWindows::new(16, config.sim.human_count);
     for s in 0..16 {
-        let set = bnbrl::predict::data::episode_windows(&config, 100 + s as u64, 4);
+        let set = bnbrl::eval::windows::episode_windows(&config, 100 + s as u64, 4);
         let (one, _, _) = set.batch(&[0]);
         let (p, v) = (one.positions.len(), one.visible.len());
         obs.positions[s * p..(s + 1) * p].copy_from_slice(&one.positions);
@@ -60,7 +60,7 @@ fn predictors(c: &mut Criterion) {
         }
     }
     // Consecutive steps through the predictor's per-call entry point for a continuing batch.
-    let calls = bnbrl::predict::data::consecutive_batches(&Config::default(), 100, 16, 60);
+    let calls = bnbrl::eval::windows::consecutive_batches(&Config::default(), 100, 16, 60);
     let model = GstConfig::default().init(&device);
     let mut gst = GstPredictor::from_model(model, device.clone()).with_parts(2);
     let mut call = 0;

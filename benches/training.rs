@@ -16,7 +16,7 @@ use bnbrl::config::{Config, PolicyKind, PredictorKind};
 use bnbrl::policy::learned::{Agent, Decision};
 use bnbrl::policy::net::ActorCritic;
 use bnbrl::rl::envs::TrainEnvs;
-use bnbrl::rl::ppo::{self, Rollout};
+use bnbrl::rl::ppo::{self, Collection, Rollout};
 use bnbrl::rl::train::{TrainOptions, train};
 use bnbrl::sim::seeds::rng_from;
 use burn::optim::AdamConfig;
@@ -41,18 +41,18 @@ fn rollout(c: &Config) -> Rollout {
     let mut agent = Agent::new(model, device, n);
     agent.set_weight_noise(noise);
     let mut r = Rollout::new(n);
-    let (mut keep, mut ended, mut acting) = (vec![false; n], Vec::new(), 0.0);
-    r.collect(
-        c.train.rollout,
-        &mut envs,
-        &mut agent,
-        &mut keep,
-        Some(&mut rng_from(1, 2)),
-        c.train.gamma,
-        c.train.reward_scale,
-        &mut ended,
-        &mut acting,
-    )
+    let (mut continuing, mut ended, mut acting) = (vec![false; n], Vec::new(), 0.0);
+    r.collect(Collection {
+        steps: c.train.rollout,
+        envs: &mut envs,
+        agent: &mut agent,
+        continuing: &mut continuing,
+        noise: Some(&mut rng_from(1, 2)),
+        gamma: c.train.gamma,
+        reward_scale: c.train.reward_scale,
+        ended: &mut ended,
+        acting_s: &mut acting,
+    })
     .unwrap();
     r
 }
@@ -72,9 +72,9 @@ fn learning(c: &mut Criterion) {
         let mut agent = Agent::new(model, device, 16);
         agent.set_weight_noise(noise);
         let mut d = Decision::default();
-        let keep = vec![true; 16];
+        let continuing = vec![true; 16];
         c.bench_function(&format!("policy/{}/act_16_envs", kind.name()), |b| {
-            b.iter(|| agent.act(black_box(&r.obs[10]), &keep, None, &mut d))
+            b.iter(|| agent.act(black_box(&r.obs[10]), &continuing, None, &mut d))
         });
         let ad = Device::flex().autodiff();
         let mut group = c.benchmark_group("ppo");

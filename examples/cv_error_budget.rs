@@ -16,7 +16,7 @@
 //! Run: `cargo run --release --example cv_error_budget`.
 
 use bnbrl::config::{Config, Scenario};
-use bnbrl::policy::{Observation, Policy, orca::OrcaRobot};
+use bnbrl::policy::{Policy, PolicyInput, orca::OrcaRobot};
 use bnbrl::sensor::{Lidar, Scan};
 use bnbrl::sim::orca::{OrcaAgent, OrcaParams, OrcaWorkspace, step_velocities};
 use bnbrl::sim::seeds::{SeedPurpose, episode_seed};
@@ -50,7 +50,7 @@ fn main() {
         let mut states: Vec<Vec<Human>> = vec![world.humans.clone()];
         let mut seen: Vec<Vec<bool>> = vec![seen_flags(&scan, world.humans.len())];
         loop {
-            let action = robot.act(&Observation::new(&world, &scan));
+            let action = robot.act(&PolicyInput::new(&world, &scan));
             let done = world.step(action).outcome.is_some();
             lidar.scan(&world, &mut scan);
             states.push(world.humans.clone());

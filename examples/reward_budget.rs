@@ -13,7 +13,7 @@
 
 use bnbrl::config::{Config, Scenario};
 use bnbrl::policy::features::builder_for;
-use bnbrl::policy::{self, Observation};
+use bnbrl::policy::{self, PolicyInput};
 use bnbrl::rl::reward::{self, StepFacts};
 use bnbrl::sensor::{Lidar, Scan};
 use bnbrl::sim::seeds::{SeedPurpose, episode_seed};
@@ -56,7 +56,7 @@ fn main() -> anyhow::Result<()> {
         robot.reset();
         let mut s = Sums::default();
         let outcome = loop {
-            let action = robot.act(&Observation::new(&world, &scan));
+            let action = robot.act(&PolicyInput::new(&world, &scan));
             let before = world.robot.position.distance(world.robot.goal);
             let report = world.step(action);
             lidar.scan(&world, &mut scan);

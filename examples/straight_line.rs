@@ -10,7 +10,7 @@
 
 use bnbrl::config::{Config, Scenario};
 use bnbrl::eval::runner::EpisodeRunner;
-use bnbrl::policy::{Observation, Policy};
+use bnbrl::policy::{Policy, PolicyInput};
 use bnbrl::sim::Outcome;
 use bnbrl::sim::Vec2;
 
@@ -25,7 +25,7 @@ impl Policy for StraightToGoal {
 
     /// Any command longer than v_max is rescaled to v_max by the simulator; the last step
     /// lands on the goal because success is checked along the step.
-    fn act(&mut self, obs: &Observation) -> Vec2 {
+    fn act(&mut self, obs: &PolicyInput) -> Vec2 {
         obs.robot.goal - obs.robot.position
     }
 }

@@ -20,7 +20,7 @@
 //! displacement; a respawned person (new generation) never inherits the old person's belief.
 //! Allocates nothing per step after construction.
 
-use crate::predict::{HORIZON, OBS_LEN, Observed, Prediction};
+use crate::predict::{HORIZON, OBS_LEN, ObservationWindows, Prediction};
 use crate::sensor::{Lidar, Scan};
 use crate::sim::{Robot, Vec2};
 
@@ -195,7 +195,7 @@ impl BeliefTracker {
     /// Writes the belief histories as scene `scene` of `out` (slot = human id): beliefs with at
     /// least two steps of history get their positions and visibility flags; every other slot
     /// is invisible, so the predictor predicts exactly the beliefs ready for re-prediction.
-    pub fn write_histories(&self, out: &mut Observed, scene: usize) {
+    pub fn write_histories(&self, out: &mut ObservationWindows, scene: usize) {
         let n = out.humans;
         for id in 0..n {
             let agent = scene * n + id;
@@ -398,7 +398,7 @@ mod tests {
         let mut b = BeliefTracker::new(3, 0.3);
         b.update(&scan(&[(1, 0, p)], false), |_| Some(track(p, v)), &r, &l);
         b.update(&scan(&[], false), |_| None, &r, &l);
-        let mut obs = Observed::new(1, 3);
+        let mut obs = ObservationWindows::new(1, 3);
         b.write_histories(&mut obs, 0);
         assert!(
             !obs.visible.iter().any(|&x| x),

@@ -4,8 +4,8 @@
 //! `config → sim → sensor → nn → predict → belief → policy → rl → eval → cli` (`nn`, the
 //! neural building blocks, comes before the predictor that is built from them; `files` and
 //! `progress` are utilities for all; `test_support` holds the unit tests' shared fixtures).
-//! One dependency still runs backwards: `predict::data` drives its episodes with
-//! `policy::orca::OrcaRobot`.
+//! No module's code uses a later one; two predictor tests borrow `eval::windows`, which drives
+//! the ORCA robot, for realistic scenes.
 
 pub mod belief;
 pub mod cli;

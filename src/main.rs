@@ -2,7 +2,7 @@ use std::process::ExitCode;
 
 /// mimalloc instead of the system allocator: burn allocates and frees megabyte-sized tensors
 /// at every operation, which glibc serves with fresh mmaps (page faults on every touch);
-/// mimalloc reuses the pages. PPO updates ran ≈ 15 % faster with it.
+/// mimalloc reuses the pages (docs/performance.md).
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 

@@ -6,10 +6,10 @@
 //!   and the table row (SR, its interval, CR, TR, NT, PL, ITR, …) pinned exactly. ORCA has no
 //!   network, so these are the same on every x86-64 CPU.
 //! - The shipped BNBRL+ on 30 test episodes at 270°: outcome and step count of each episode
-//!   exact, the float fields to 1e-4. burn's CPU kernels round differently with AVX-512 and
-//!   AVX2, which now and then flips an episode far into a run; at 270° none of the 26.6M
-//!   model's 2,500 pooled test episodes differ between the two (docs/usage.md), so these 30
-//!   are pinned on both.
+//!   exact, the float fields to 1e-4 (the closest approach to 1 mm). burn's CPU kernels round
+//!   differently with AVX-512 and AVX2, which now and then flips an episode far into a run; at
+//!   270° none of the 26.6M model's 2,500 pooled test episodes differ between the two
+//!   (docs/usage.md), so these 30 are pinned on both.
 //! - A 3-update BNBRL+ training run (GST predictor, Bayesian layers, beliefs, one blink
 //!   environment, 5 s episodes so timeouts bootstrap): its progress.csv losses per update and
 //!   its weights, compared tensor by tensor (sum, sum of squares, first and last entry), to a
@@ -54,6 +54,8 @@ enum Field {
     Exact,
     /// |now − golden| ≤ tol · |golden| + 10⁻⁹ (relative: losses and approx-KL are small)
     Near(f64),
+    /// |now − golden| ≤ tol (absolute: a distance that may be near zero, in metres)
+    Within(f64),
 }
 
 fn field_matches(how: Field, golden: &str, now: &str) -> bool {
@@ -62,6 +64,10 @@ fn field_matches(how: Field, golden: &str, now: &str) -> bool {
         Field::Near(tol) => match (golden.parse::<f64>(), now.parse::<f64>()) {
             (Ok(g), Ok(n)) if g.is_nan() => n.is_nan(),
             (Ok(g), Ok(n)) => (n - g).abs() <= tol * g.abs() + 1e-9,
+            _ => golden == now,
+        },
+        Field::Within(tol) => match (golden.parse::<f64>(), now.parse::<f64>()) {
+            (Ok(g), Ok(n)) => (n - g).abs() <= tol,
             _ => golden == now,
         },
     }
@@ -188,8 +194,11 @@ fn the_shipped_bnbrl_plus_outcomes_are_pinned_on_30_episodes_at_270() {
     assert_eq!(files.len(), 1);
     let (name, text) = &files[0];
     assert_eq!(name, "bnbrl_plus_standard_fov270.csv");
+    // The closest approach sums many rounded steps and can be near 0 m: AVX2 and AVX-512
+    // kernels put it up to ≈ 4e-5 m apart, so it is compared to the millimetre.
     let episode_fields = |col: &str| match col {
         "episode" | "seed" | "outcome" | "steps" | "time_s" => Field::Exact,
+        "min_gap_m" => Field::Within(1e-3),
         _ => Field::Near(1e-4),
     };
     check_golden(name, text, "episode", &episode_fields);

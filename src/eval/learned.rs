@@ -75,7 +75,7 @@ pub fn evaluate_network(
     let mut decision = Decision::default();
     // (episode index, seed) of each slot; None once the queue is empty.
     let mut current: Vec<Option<(usize, u64)>> = vec![None; slots];
-    let mut keep = vec![false; slots];
+    let mut continuing = vec![false; slots];
     let mut next = 0usize;
     let mut results: Vec<Option<EpisodeResult>> = vec![None; episodes];
 
@@ -102,8 +102,8 @@ pub fn evaluate_network(
                 builder.write(s, &runner.observation(), &mut obs);
             }
         }
-        agent.act(&obs, &keep, None, &mut decision);
-        keep.fill(true);
+        agent.act(&obs, &continuing, None, &mut decision);
+        continuing.fill(true);
         let actions = &decision.actions;
         let outcomes: Vec<Option<Outcome>> = pool.install(|| {
             runners
@@ -134,7 +134,7 @@ pub fn evaluate_network(
             progress.episode_done(&result);
             results[index] = Some(result);
             refill(s, &mut runners[s], &mut builder, &mut current[s]);
-            keep[s] = false;
+            continuing[s] = false;
         }
         if current.iter().all(Option::is_none) {
             break;

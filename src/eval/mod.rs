@@ -10,6 +10,7 @@ pub mod plot;
 pub mod record;
 pub mod render;
 pub mod runner;
+pub mod windows;
 
 use std::path::Path;
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};

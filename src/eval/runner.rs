@@ -6,7 +6,7 @@ use crate::config::{Config, Scenario};
 use crate::eval::intrusion::{INTRUSION_HORIZON, IntrusionTracker};
 use crate::eval::metrics::EpisodeResult;
 use crate::eval::record::Recording;
-use crate::policy::{Observation, Policy};
+use crate::policy::{Policy, PolicyInput};
 use crate::sensor::{Lidar, Scan};
 use crate::sim::{Outcome, Vec2, World};
 
@@ -60,8 +60,8 @@ impl EpisodeRunner {
         }
     }
 
-    pub fn observation(&self) -> Observation<'_> {
-        Observation::new(&self.world, &self.scan)
+    pub fn observation(&self) -> PolicyInput<'_> {
+        PolicyInput::new(&self.world, &self.scan)
     }
 
     /// Applies the robot's command for one step and scans the new state. Returns the outcome

@@ -71,7 +71,7 @@ impl Mlp {
 /// the rows of one 2-D matmul. Why: burn keeps a 3-D input `[B, N, in]` as B small batched
 /// matmuls against the broadcast weight when N does not fill its row tiles, and the weight's
 /// gradient is then B products `[in, N] × [N, out]` summed afterwards; one `[B·N, in]` matmul
-/// measured ≈ 2× faster for the PPO update of the compact networks.
+/// is much faster (docs/performance.md).
 pub fn linear_rows<const D: usize>(layer: &Linear, x: Tensor<D>) -> Tensor<D> {
     on_rows(x, |rows| layer.forward(rows))
 }
@@ -232,11 +232,16 @@ impl GruCell {
         self.step_projected(self.project_input(x), h)
     }
 
-    /// One step whose incoming state is first zeroed where `keep [B]` is 0 (an episode
+    /// One step whose incoming state is first zeroed where `continuing [B]` is 0 (an episode
     /// started at this step).
-    pub fn forward_with_reset(&self, x: Tensor<2>, h: Tensor<2>, keep: Tensor<1>) -> Tensor<2> {
-        let [b] = keep.dims();
-        self.forward(x, h * keep.reshape([b, 1]))
+    pub fn forward_with_reset(
+        &self,
+        x: Tensor<2>,
+        h: Tensor<2>,
+        continuing: Tensor<1>,
+    ) -> Tensor<2> {
+        let [b] = continuing.dims();
+        self.forward(x, h * continuing.reshape([b, 1]))
     }
 }
 

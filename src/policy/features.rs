@@ -23,14 +23,14 @@
 //! environment at once: one batch of the detected humans of all E environments and, with
 //! beliefs, a second batch of the belief histories of the environments that have beliefs ready
 //! for re-prediction. Two batches rather than one because GST pads every scene of a batch to
-//! the widest: the few ready beliefs would otherwise cost a second full-width batch (measured:
-//! 25 ms per step for 2E scenes against ≈ 14 ms for the two batches).
+//! the widest: the few ready beliefs would otherwise cost a second full-width batch
+//! (docs/performance.md).
 
 use anyhow::Result;
 
-use super::Observation;
+use super::PolicyInput;
 use crate::belief::{Belief, BeliefTracker};
-use crate::predict::{self, HORIZON, Observed, Prediction, Predictor, history::History};
+use crate::predict::{self, HORIZON, ObservationWindows, Prediction, Predictor, history::History};
 use crate::sensor::{Lidar, Scan};
 use crate::sim::{Robot, Vec2};
 
@@ -41,7 +41,7 @@ pub const BELIEF_FEATURES: usize = HUMAN_FEATURES + 1;
 /// Observations of a batch of environments, row-major per environment (serialisable: a
 /// rollout collected ahead is saved with the training checkpoint).
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct Observations {
+pub struct FeatureBatch {
     pub envs: usize,
     pub humans: usize,
     /// `[E, ROBOT_FEATURES]`.
@@ -70,12 +70,12 @@ pub fn slots(human_count: usize) -> usize {
     human_count.max(1)
 }
 
-impl Observations {
+impl FeatureBatch {
     /// Observations of `envs` environments; with `beliefs`, one belief slot per human slot.
     pub fn new(envs: usize, human_count: usize, beliefs: bool) -> Self {
         let humans = slots(human_count);
         let b = if beliefs { humans } else { 0 };
-        Observations {
+        FeatureBatch {
             envs,
             humans,
             robot: vec![0.0; envs * ROBOT_FEATURES],
@@ -92,11 +92,11 @@ impl Observations {
 
     /// Observations of `envs` environments shaped like these.
     pub fn like(&self, envs: usize) -> Self {
-        Observations::new(envs, self.humans, self.beliefs > 0)
+        FeatureBatch::new(envs, self.humans, self.beliefs > 0)
     }
 
     /// Copies environment `src_env` of `other` into environment `env` of `self`.
-    pub fn copy_env_from(&mut self, env: usize, other: &Observations, src_env: usize) {
+    pub fn copy_env_from(&mut self, env: usize, other: &FeatureBatch, src_env: usize) {
         let h = self.humans;
         let copy = |dst: &mut [f32], src: &[f32], width: usize| {
             dst[env * width..(env + 1) * width]
@@ -130,7 +130,7 @@ struct Beliefs {
     setup: BeliefSetup,
     trackers: Vec<BeliefTracker>,
     /// The belief batch: one scene per environment in `scene_env` (slot = human id).
-    observed: Observed,
+    observed: ObservationWindows,
     prediction: Prediction,
     scene_env: Vec<usize>,
     /// (id, generation) of the humans each environment detects now.
@@ -151,13 +151,13 @@ pub struct BuilderState {
     trackers: Option<Vec<BeliefTracker>>,
 }
 
-/// Turns scans into [`Observations`]: a rolling history per environment and one batched
+/// Turns scans into [`FeatureBatch`]: a rolling history per environment and one batched
 /// predictor call. Allocates nothing per step after construction.
 pub struct ObservationBuilder {
     humans: usize,
     histories: Vec<History>,
     predictor: Option<Box<dyn Predictor>>,
-    observed: Observed,
+    observed: ObservationWindows,
     prediction: Prediction,
     /// Whether `prediction` rows of an environment belong to its current history.
     prediction_fresh: Vec<bool>,
@@ -174,7 +174,7 @@ impl ObservationBuilder {
             humans,
             histories: (0..envs).map(|_| History::new(humans)).collect(),
             predictor,
-            observed: Observed::new(envs, humans),
+            observed: ObservationWindows::new(envs, humans),
             prediction: Prediction::default(),
             prediction_fresh: vec![false; envs],
             order: Vec::with_capacity(humans),
@@ -187,7 +187,7 @@ impl ObservationBuilder {
     pub fn with_beliefs(mut self, setup: BeliefSetup) -> Self {
         let (envs, h) = (self.envs(), self.humans);
         self.beliefs = Some(Beliefs {
-            observed: Observed::new(envs, h),
+            observed: ObservationWindows::new(envs, h),
             prediction: Prediction::default(),
             scene_env: Vec::with_capacity(envs),
             trackers: (0..envs)
@@ -202,8 +202,8 @@ impl ObservationBuilder {
     }
 
     /// Empty observations of `envs` environments in this builder's shape.
-    pub fn observations(&self, envs: usize) -> Observations {
-        Observations::new(envs, self.humans, self.beliefs.is_some())
+    pub fn observations(&self, envs: usize) -> FeatureBatch {
+        FeatureBatch::new(envs, self.humans, self.beliefs.is_some())
     }
 
     /// The beliefs of environment `env` now (none without belief tracking).
@@ -356,7 +356,7 @@ impl ObservationBuilder {
     }
 
     /// Writes environment `env`'s observation (robot state and current scan) into `out`.
-    pub fn write(&mut self, env: usize, obs: &Observation, out: &mut Observations) {
+    pub fn write(&mut self, env: usize, obs: &PolicyInput, out: &mut FeatureBatch) {
         let h = self.humans;
         let robot = &obs.robot;
         write_robot(
@@ -409,7 +409,7 @@ impl ObservationBuilder {
         self.write_beliefs(env, here, out);
     }
 
-    fn write_beliefs(&mut self, env: usize, here: Vec2, out: &mut Observations) {
+    fn write_beliefs(&mut self, env: usize, here: Vec2, out: &mut FeatureBatch) {
         let Some(b) = self.beliefs.as_mut() else {
             return;
         };
@@ -526,8 +526,8 @@ mod tests {
         let s = scan(&[(0, 5.0, 1.5), (2, 2.5, 1.0)]);
         b.push(0, &s, &robot());
         b.predict_all().unwrap();
-        let mut out = Observations::new(1, 3, false);
-        let obs = Observation {
+        let mut out = FeatureBatch::new(1, 3, false);
+        let obs = PolicyInput {
             time_s: 0.25,
             dt: 0.25,
             robot: r,
@@ -554,8 +554,8 @@ mod tests {
         let s = scan(&[(1, 3.0, 1.0)]);
         b.reset_env(0, &s, &robot());
         b.predict_all().unwrap();
-        let mut out = Observations::new(1, 2, false);
-        let obs = Observation {
+        let mut out = FeatureBatch::new(1, 2, false);
+        let obs = PolicyInput {
             time_s: 0.0,
             dt: 0.25,
             robot: robot(),
@@ -579,7 +579,7 @@ mod tests {
         fn name(&self) -> &'static str {
             "spy"
         }
-        fn predict(&mut self, observed: &Observed, out: &mut Prediction) -> Result<()> {
+        fn predict(&mut self, observed: &ObservationWindows, out: &mut Prediction) -> Result<()> {
             let predictable = (0..observed.agents())
                 .filter(|&a| observed.is_predictable(a))
                 .count();
@@ -627,7 +627,7 @@ mod tests {
             b.push(1, &scan(&[]), &away);
             calls.lock().unwrap().clear();
             b.predict_all().unwrap();
-            let obs = Observation {
+            let obs = PolicyInput {
                 time_s: 0.0,
                 dt: 0.25,
                 robot: away,

@@ -7,7 +7,7 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
-use super::features::Observations;
+use super::features::FeatureBatch;
 use super::net::{ACTION_DIM, ActorCritic, DeviceNoise, SeqInput, WeightNoise};
 use crate::nn::{gaussian_log_prob_f32, tensor};
 
@@ -162,8 +162,8 @@ impl Agent {
 
     /// One network step of every member on `obs` from its current recurrent state (which
     /// it does not change): per member (means, values, new state).
-    fn step(&self, obs: &Observations, keep: &[bool]) -> Vec<MemberOutput> {
-        let input = SeqInput::from_observations(&[obs], keep, &self.device);
+    fn step(&self, obs: &FeatureBatch, continuing: &[bool]) -> Vec<MemberOutput> {
+        let input = SeqInput::from_observations(&[obs], continuing, &self.device);
         self.members
             .iter()
             .map(|m| {
@@ -198,16 +198,16 @@ impl Agent {
         sum
     }
 
-    /// One step: `keep[e]` is false where env e starts an episode with this observation.
+    /// One step: `continuing[e]` is false where env e starts an episode with this observation.
     /// With `rng` the action is sampled from the Gaussian; without, it is the mean.
     pub fn act(
         &mut self,
-        obs: &Observations,
-        keep: &[bool],
+        obs: &FeatureBatch,
+        continuing: &[bool],
         rng: Option<&mut ChaCha8Rng>,
         out: &mut Decision,
     ) {
-        let outputs = self.step(obs, keep);
+        let outputs = self.step(obs, continuing);
         let mean = Self::average(&outputs, |o| &o.mean);
         out.values = Self::average(&outputs, |o| &o.value);
         for (m, o) in self.members.iter_mut().zip(outputs) {
@@ -240,8 +240,8 @@ impl Agent {
 
     /// Values of `obs` from the current recurrent state, without advancing it (the bootstrap
     /// value of a timed-out episode's last observation).
-    pub fn values(&self, obs: &Observations, keep: &[bool]) -> Vec<f32> {
-        Self::average(&self.step(obs, keep), |o| &o.value)
+    pub fn values(&self, obs: &FeatureBatch, continuing: &[bool]) -> Vec<f32> {
+        Self::average(&self.step(obs, continuing), |o| &o.value)
     }
 }
 
@@ -269,8 +269,8 @@ mod tests {
 
     /// Observations whose every feature differs by step, environment and slot; every human
     /// and belief slot present.
-    fn observations(kind: PolicyKind, step: usize) -> Observations {
-        let mut obs = Observations::new(ENVS, HUMANS, kind.uses_beliefs());
+    fn observations(kind: PolicyKind, step: usize) -> FeatureBatch {
+        let mut obs = FeatureBatch::new(ENVS, HUMANS, kind.uses_beliefs());
         let wave = |v: &mut Vec<f32>, phase: usize| {
             for (i, x) in v.iter_mut().enumerate() {
                 *x = ((i * 7 + phase * 13 + step * 29) as f32 * 0.37).sin();

@@ -1,4 +1,4 @@
-//! Policies: what drives the robot (SPEC §6). A policy sees only an [`Observation`]: the
+//! Policies: what drives the robot (SPEC §6). A policy sees only an [`PolicyInput`]: the
 //! robot's own state (proprioception) and the sensor's scan, never the world's hidden state.
 
 pub mod average;
@@ -13,7 +13,7 @@ use crate::sim::{Robot, Vec2, World};
 
 /// What a policy may know at one decision step.
 #[derive(Debug, Clone, Copy)]
-pub struct Observation<'a> {
+pub struct PolicyInput<'a> {
     /// Episode time (s).
     pub time_s: f64,
     /// Simulation step (s).
@@ -23,9 +23,9 @@ pub struct Observation<'a> {
     pub scan: &'a Scan,
 }
 
-impl<'a> Observation<'a> {
+impl<'a> PolicyInput<'a> {
     pub fn new(world: &World, scan: &'a Scan) -> Self {
-        Observation {
+        PolicyInput {
             time_s: world.time(),
             dt: world.dt(),
             robot: world.robot,
@@ -41,7 +41,7 @@ pub trait Policy: Send {
     /// Forgets everything about the previous episode.
     fn reset(&mut self);
     /// Velocity command (m/s; the simulator rescales it to at most v_max).
-    fn act(&mut self, obs: &Observation) -> Vec2;
+    fn act(&mut self, obs: &PolicyInput) -> Vec2;
 }
 
 /// The per-environment policy `config.policy.kind` names; learned policies are batched

@@ -6,7 +6,7 @@
 //! (ORCA's reciprocity assumption) although the humans never react to it.
 
 use crate::config::OrcaPolicyConfig;
-use crate::policy::{Observation, Policy};
+use crate::policy::{Policy, PolicyInput};
 use crate::sim::Vec2;
 use crate::sim::orca::{self, OrcaAgent, OrcaParams, OrcaWorkspace};
 
@@ -45,7 +45,7 @@ impl OrcaRobot {
     }
 
     /// Folds the scan into the tracks and drops those unseen for longer than the memory.
-    fn update_tracks(&mut self, obs: &Observation) {
+    fn update_tracks(&mut self, obs: &PolicyInput) {
         let now = obs.time_s;
         // One track slot per human slot of the scan, sized once (no allocation per step).
         let slots = obs
@@ -90,7 +90,7 @@ impl Policy for OrcaRobot {
         self.tracks.fill(None);
     }
 
-    fn act(&mut self, obs: &Observation) -> Vec2 {
+    fn act(&mut self, obs: &PolicyInput) -> Vec2 {
         self.update_tracks(obs);
         let now = obs.time_s;
         let pad = self.cfg.orca.radius_padding;
@@ -161,7 +161,7 @@ mod tests {
 
     fn act(p: &mut OrcaRobot, time_s: f64, robot: Robot, humans: &[(usize, Vec2)]) -> Vec2 {
         let s = scan(time_s, humans);
-        p.act(&Observation {
+        p.act(&PolicyInput {
             time_s,
             dt: 0.25,
             robot,

@@ -3,7 +3,7 @@
 
 use anyhow::Result;
 
-use super::{HORIZON, OBS_LEN, Observed, Prediction, Predictor};
+use super::{HORIZON, OBS_LEN, ObservationWindows, Prediction, Predictor};
 
 pub struct ConstantVelocity {
     /// Standard deviation (m) added per predicted step, per axis, so that its NLL is defined.
@@ -21,7 +21,7 @@ impl Predictor for ConstantVelocity {
         "const_vel"
     }
 
-    fn predict(&mut self, observed: &Observed, out: &mut Prediction) -> Result<()> {
+    fn predict(&mut self, observed: &ObservationWindows, out: &mut Prediction) -> Result<()> {
         out.resize(observed.agents());
         for agent in 0..observed.agents() {
             if !observed.is_predictable(agent) {
@@ -52,7 +52,7 @@ mod tests {
 
     #[test]
     fn repeats_the_last_displacement_for_predictable_humans_only() {
-        let mut obs = Observed::new(1, 2);
+        let mut obs = ObservationWindows::new(1, 2);
         for t in 0..OBS_LEN {
             let i = t * 2;
             obs.positions[i] = 0.25 * t as f32;

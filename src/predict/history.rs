@@ -1,7 +1,7 @@
 //! Rolling per-environment observation history: the last L scans of every human slot, as the
 //! predictor's input. A respawned human (new generation) starts a fresh history.
 
-use super::{OBS_LEN, Observed};
+use super::{OBS_LEN, ObservationWindows};
 use crate::sensor::Scan;
 
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -62,7 +62,7 @@ impl History {
     }
 
     /// Writes this history as scene `scene` of `out` (which must have the same human count).
-    pub fn write_scene(&self, out: &mut Observed, scene: usize) {
+    pub fn write_scene(&self, out: &mut ObservationWindows, scene: usize) {
         assert_eq!(out.humans, self.humans, "scene width");
         let base = scene * self.humans * OBS_LEN;
         for (i, p) in self.positions.iter().enumerate() {
@@ -99,7 +99,7 @@ mod tests {
         for t in 0..7 {
             h.push(&scan(&[(0, 0, f64::from(t))]));
         }
-        let mut obs = Observed::new(1, 2);
+        let mut obs = ObservationWindows::new(1, 2);
         h.write_scene(&mut obs, 0);
         assert_eq!(obs.position(0, 0), [2.0, 0.0]);
         assert_eq!(obs.position(0, OBS_LEN - 1), [6.0, 0.0]);

@@ -26,16 +26,16 @@ pub const HORIZON: usize = 5;
 /// with t = 0 the oldest step and t = OBS_LEN − 1 the current one. Positions of invisible
 /// entries are ignored.
 #[derive(Debug, Clone, Default, PartialEq)]
-pub struct Observed {
+pub struct ObservationWindows {
     pub scenes: usize,
     pub humans: usize,
     pub positions: Vec<f32>,
     pub visible: Vec<bool>,
 }
 
-impl Observed {
+impl ObservationWindows {
     pub fn new(scenes: usize, humans: usize) -> Self {
-        Observed {
+        ObservationWindows {
             scenes,
             humans,
             positions: vec![0.0; scenes * humans * OBS_LEN * 2],
@@ -112,14 +112,14 @@ impl Prediction {
 /// rollout on a second thread.
 pub trait Predictor: Send {
     fn name(&self) -> &'static str;
-    fn predict(&mut self, observed: &Observed, out: &mut Prediction) -> Result<()>;
+    fn predict(&mut self, observed: &ObservationWindows, out: &mut Prediction) -> Result<()>;
 
     /// Predicts a batch that usually continues this predictor's previous `predict_next` batch
     /// (the same scenes, one step later), reusing the work both windows share where it can:
     /// GST keeps each observed step's encoder input from one call to the next. Every scene is
     /// checked against what was kept, so a batch that does not continue is still predicted
     /// correctly. Without memory this is [`Predictor::predict`].
-    fn predict_next(&mut self, observed: &Observed, out: &mut Prediction) -> Result<()> {
+    fn predict_next(&mut self, observed: &ObservationWindows, out: &mut Prediction) -> Result<()> {
         self.predict(observed, out)
     }
 

@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 
 use super::data::WindowSet;
 use super::gst::{self, GstBatch, GstModel, GumbelSampling, cpu_device, gaussian_nll, temperature};
-use super::{HORIZON, Observed, Prediction, Predictor};
+use super::{HORIZON, ObservationWindows, Prediction, Predictor};
 use crate::config::Config;
 use crate::sim::seeds::{mix64, rng_from};
 
@@ -33,7 +33,11 @@ pub struct PredictionMetrics {
 
 /// True future positions `[W, N, K, 2]` and their mask `[W, N, K]` for a batch: the mask is set
 /// for predicted humans at the steps that still belong to the same person (no respawn).
-fn position_targets(obs: &Observed, future: &[f32], valid: &[bool]) -> (Vec<f32>, Vec<f32>) {
+fn position_targets(
+    obs: &ObservationWindows,
+    future: &[f32],
+    valid: &[bool],
+) -> (Vec<f32>, Vec<f32>) {
     let agents = obs.agents();
     let mut mask = vec![0.0f32; agents * HORIZON];
     for a in 0..agents {
@@ -257,7 +261,7 @@ pub fn train(
     );
     bar.set_position(progress.updates as u64);
     let started = std::time::Instant::now();
-    let mut done_here = 0usize;
+    let mut updates_this_run = 0usize;
     let mut last_val = None;
     let save_checkpoint = |model: &GstModel,
                            optim: &burn::optim::ModuleOptimizer,
@@ -321,14 +325,14 @@ pub fn train(
             nll_n += 1;
             progress.updates += 1;
             progress.batch = b + 1;
-            done_here += 1;
+            updates_this_run += 1;
             bar.inc(1);
             bar.set_message(format!(
                 "NLL {:.3}  {:.1} updates/s",
                 nll_sum / nll_n as f64,
-                done_here as f64 / started.elapsed().as_secs_f64()
+                updates_this_run as f64 / started.elapsed().as_secs_f64()
             ));
-            let limit = opts.max_updates.is_some_and(|m| done_here >= m);
+            let limit = opts.max_updates.is_some_and(|m| updates_this_run >= m);
             if crate::progress::interrupt_requested() || limit {
                 save_checkpoint(&model, &optim, &progress)?;
                 gst::save_model(&model, &paths.model)?;
@@ -402,7 +406,7 @@ mod tests {
 
     #[test]
     fn position_targets_stop_at_respawns_and_skip_unpredicted_humans() {
-        let mut obs = Observed::new(1, 2);
+        let mut obs = ObservationWindows::new(1, 2);
         for t in 0..OBS_LEN {
             obs.visible[t] = true;
         }
@@ -422,7 +426,7 @@ mod tests {
 #[cfg(test)]
 mod training_tests {
     use super::*;
-    use crate::predict::data::collect;
+    use crate::eval::windows::collect;
 
     fn tiny_config(out: &Path) -> Config {
         let mut c = Config::default();

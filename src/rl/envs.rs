@@ -12,8 +12,8 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::config::{Config, RewardConfig, Scenario};
-use crate::policy::Observation;
-use crate::policy::features::{BuilderState, ObservationBuilder, Observations, builder_for};
+use crate::policy::PolicyInput;
+use crate::policy::features::{BuilderState, FeatureBatch, ObservationBuilder, builder_for};
 use crate::rl::reward::{self, StepFacts};
 use crate::sensor::{Lidar, Scan};
 use crate::sim::seeds::{SeedPurpose, episode_seed};
@@ -59,9 +59,9 @@ pub struct TrainEnvs {
     envs: Vec<Env>,
     builder: ObservationBuilder,
     /// The observation each policy acts on next (after automatic resets).
-    pub obs: Observations,
+    pub obs: FeatureBatch,
     /// The last observation of episodes that just ended (rows of other envs are stale).
-    pub final_obs: Observations,
+    pub final_obs: FeatureBatch,
     reward: RewardConfig,
     base_seed: u64,
     /// Humans of the episodes begun from now on (the curriculum's current stage).
@@ -226,7 +226,7 @@ impl TrainEnvs {
         for e in 0..self.envs.len() {
             let env = &self.envs[e];
             self.builder
-                .write(e, &Observation::new(&env.world, &env.scan), &mut self.obs);
+                .write(e, &PolicyInput::new(&env.world, &env.scan), &mut self.obs);
         }
         Ok(())
     }
@@ -275,7 +275,7 @@ impl TrainEnvs {
         for e in 0..n {
             let env = &self.envs[e];
             self.builder
-                .write(e, &Observation::new(&env.world, &env.scan), &mut self.obs);
+                .write(e, &PolicyInput::new(&env.world, &env.scan), &mut self.obs);
             let robot = env.world.robot.position;
             let penalty = if self.reward.use_prediction {
                 let builder = &self.builder;
@@ -323,7 +323,7 @@ impl TrainEnvs {
             self.begin_episode(e, self.envs[e].snapshot.episode + 1, self.crowd_size);
             let env = &self.envs[e];
             self.builder
-                .write(e, &Observation::new(&env.world, &env.scan), &mut self.obs);
+                .write(e, &PolicyInput::new(&env.world, &env.scan), &mut self.obs);
         }
         Ok(())
     }

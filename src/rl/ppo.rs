@@ -11,7 +11,7 @@ use std::time::Instant;
 use crate::config::{GradClip, TrainConfig};
 use crate::nn::bayes::BayesPrior;
 use crate::nn::{gaussian_entropy, gaussian_log_prob, tensor};
-use crate::policy::features::Observations;
+use crate::policy::features::FeatureBatch;
 use crate::policy::learned::{Agent, Decision};
 use crate::policy::net::{ACTION_DIM, ActorCritic, SeqInput, WeightNoise};
 use crate::rl::envs::{EpisodeEnd, StepResult, TrainEnvs};
@@ -21,9 +21,9 @@ use crate::rl::envs::{EpisodeEnd, StepResult, TrainEnvs};
 pub struct Rollout {
     pub steps: usize,
     pub envs: usize,
-    pub obs: Vec<Observations>,
+    pub obs: Vec<FeatureBatch>,
     /// False where an episode starts at that step (the recurrent state resets).
-    pub keep: Vec<bool>,
+    pub continuing: Vec<bool>,
     pub actions: Vec<f32>,
     pub log_probs: Vec<f32>,
     pub values: Vec<f32>,
@@ -39,13 +39,35 @@ pub struct Rollout {
     pub weight_noise: Option<WeightNoise>,
 }
 
+/// One rollout collection's inputs and where its by-products go.
+pub struct Collection<'a> {
+    /// Steps of every environment.
+    pub steps: usize,
+    pub envs: &'a mut TrainEnvs,
+    pub agent: &'a mut Agent,
+    /// `continuing[e]` is false where env e's next observation starts an episode; updated
+    /// step by step.
+    pub continuing: &'a mut [bool],
+    /// Actions are sampled with it; without it the agent acts with its mean action.
+    pub noise: Option<&'a mut ChaCha8Rng>,
+    /// Discount of the value bootstrapped at a timeout: timeouts are not terminal states,
+    /// their last reward gets γ·V(last observation).
+    pub gamma: f64,
+    /// Rewards are stored times this (the values are in those units too).
+    pub reward_scale: f64,
+    /// Finished episodes are appended here.
+    pub ended: &'a mut Vec<EpisodeEnd>,
+    /// Time spent in the network is added here (s).
+    pub acting_s: &'a mut f64,
+}
+
 impl Rollout {
     pub fn new(envs: usize) -> Self {
         Rollout {
             steps: 0,
             envs,
             obs: Vec::new(),
-            keep: Vec::new(),
+            continuing: Vec::new(),
             actions: Vec::new(),
             log_probs: Vec::new(),
             values: Vec::new(),
@@ -57,25 +79,20 @@ impl Rollout {
         }
     }
 
-    /// Runs `steps` steps of every environment with `agent` (actions sampled with `noise`, or
-    /// the mean without) and records them, starting from the agent's current recurrent state.
-    /// `keep[e]` is false where env e's next observation starts an episode; finished episodes
-    /// are appended to `ended`, and the time spent in the network is added to `acting_s`.
-    /// Timeouts are not terminal states: their last reward gets γ·V(last observation).
-    /// Rewards are stored times `reward_scale` (the values are in those units too).
-    #[allow(clippy::too_many_arguments)]
-    pub fn collect(
-        &mut self,
-        steps: usize,
-        envs: &mut TrainEnvs,
-        agent: &mut Agent,
-        keep: &mut [bool],
-        mut noise: Option<&mut ChaCha8Rng>,
-        gamma: f64,
-        reward_scale: f64,
-        ended: &mut Vec<EpisodeEnd>,
-        acting_s: &mut f64,
-    ) -> anyhow::Result<()> {
+    /// Runs `c.steps` steps of every environment and records them, starting from the agent's
+    /// current recurrent state (see [`Collection`]).
+    pub fn collect(&mut self, c: Collection<'_>) -> anyhow::Result<()> {
+        let Collection {
+            steps,
+            envs,
+            agent,
+            continuing,
+            mut noise,
+            gamma,
+            reward_scale,
+            ended,
+            acting_s,
+        } = c;
         let n = envs.len();
         envs.forget_predictor_memory();
         self.clear(agent.state());
@@ -84,9 +101,9 @@ impl Rollout {
         let mut step = StepResult::default();
         for _ in 0..steps {
             self.obs.push(envs.obs.clone());
-            self.keep.extend_from_slice(keep);
+            self.continuing.extend_from_slice(continuing);
             let acting = Instant::now();
-            agent.act(&envs.obs, keep, noise.as_deref_mut(), &mut decision);
+            agent.act(&envs.obs, continuing, noise.as_deref_mut(), &mut decision);
             *acting_s += acting.elapsed().as_secs_f64();
             envs.step(&decision.actions, &mut step)?;
             // × 1.0 through f64 is exact, so the SPEC's scale leaves every reward unchanged.
@@ -109,19 +126,19 @@ impl Rollout {
             self.rewards.extend_from_slice(&step.rewards);
             self.dones.extend_from_slice(&step.dones);
             self.steps += 1;
-            for (k, d) in keep.iter_mut().zip(&step.dones) {
+            for (k, d) in continuing.iter_mut().zip(&step.dones) {
                 *k = !d;
             }
             ended.extend_from_slice(&step.ended);
         }
-        self.last_values = agent.values(&envs.obs, keep);
+        self.last_values = agent.values(&envs.obs, continuing);
         Ok(())
     }
 
     pub fn clear(&mut self, start_state: &[f32]) {
         self.steps = 0;
         self.obs.clear();
-        self.keep.clear();
+        self.continuing.clear();
         self.actions.clear();
         self.log_probs.clear();
         self.values.clear();
@@ -354,7 +371,7 @@ fn gather(
         }
         steps.push(sub);
     }
-    let refs: Vec<&Observations> = steps.iter().collect();
+    let refs: Vec<&FeatureBatch> = steps.iter().collect();
     let pick = |v: &[f32]| -> Vec<f32> {
         let mut out = Vec::with_capacity(t * b);
         for s in 0..t {
@@ -364,11 +381,11 @@ fn gather(
         }
         out
     };
-    let mut keep = Vec::with_capacity(t * b);
+    let mut continuing = Vec::with_capacity(t * b);
     let mut actions = Vec::with_capacity(t * b * ACTION_DIM);
     for s in 0..t {
         for &i in idx {
-            keep.push(r.keep[s * e + i]);
+            continuing.push(r.continuing[s * e + i]);
             actions.extend_from_slice(&r.actions[(s * e + i) * ACTION_DIM..][..ACTION_DIM]);
         }
     }
@@ -377,7 +394,7 @@ fn gather(
         state.extend_from_slice(&r.start_state[i * state_dim..(i + 1) * state_dim]);
     }
     Minibatch {
-        input: SeqInput::from_observations(&refs, &keep, device),
+        input: SeqInput::from_observations(&refs, &continuing, device),
         state: tensor(state, [b, state_dim], device),
         actions: tensor(actions, [t * b, ACTION_DIM], device),
         old_log_probs: tensor(pick(&r.log_probs), [t * b], device),
@@ -695,18 +712,18 @@ mod tests {
         let model = crate::policy::net::ActorCritic::from_config(c, &device);
         let mut agent = Agent::new(model, device, n);
         let mut r = Rollout::new(n);
-        let (mut keep, mut ended, mut acting) = (vec![false; n], Vec::new(), 0.0);
-        r.collect(
+        let (mut continuing, mut ended, mut acting) = (vec![false; n], Vec::new(), 0.0);
+        r.collect(Collection {
             steps,
-            &mut envs,
-            &mut agent,
-            &mut keep,
-            None,
-            0.99,
+            envs: &mut envs,
+            agent: &mut agent,
+            continuing: &mut continuing,
+            noise: None,
+            gamma: 0.99,
             reward_scale,
-            &mut ended,
-            &mut acting,
-        )
+            ended: &mut ended,
+            acting_s: &mut acting,
+        })
         .unwrap();
         r
     }
@@ -727,31 +744,31 @@ mod tests {
         let (mut envs, n) = (new_envs(), c.train.envs);
         let mut agent = Agent::new(model.clone(), device.clone(), n);
         let mut r = Rollout::new(n);
-        let (mut keep, mut ended, mut acting) = (vec![false; n], Vec::new(), 0.0);
-        r.collect(
-            4,
-            &mut envs,
-            &mut agent,
-            &mut keep,
-            None,
+        let (mut continuing, mut ended, mut acting) = (vec![false; n], Vec::new(), 0.0);
+        r.collect(Collection {
+            steps: 4,
+            envs: &mut envs,
+            agent: &mut agent,
+            continuing: &mut continuing,
+            noise: None,
             gamma,
-            1.0,
-            &mut ended,
-            &mut acting,
-        )
+            reward_scale: 1.0,
+            ended: &mut ended,
+            acting_s: &mut acting,
+        })
         .unwrap();
 
         // The same four steps by hand, with the environment's own rewards.
         let mut envs = new_envs();
         let mut agent = Agent::new(model, device, n);
-        let (mut keep, mut decision, mut step) =
+        let (mut continuing, mut decision, mut step) =
             (vec![false; n], Decision::default(), StepResult::default());
         let mut rewards = Vec::new();
         for _ in 0..4 {
-            agent.act(&envs.obs, &keep, None, &mut decision);
+            agent.act(&envs.obs, &continuing, None, &mut decision);
             envs.step(&decision.actions, &mut step).unwrap();
             rewards.extend_from_slice(&step.rewards);
-            keep = step.dones.iter().map(|d| !d).collect();
+            continuing = step.dones.iter().map(|d| !d).collect();
         }
         assert!(step.timeouts.iter().all(|&t| t), "{:?}", step.timeouts);
         assert!(
@@ -891,19 +908,19 @@ mod tests {
             let mut agent = Agent::new(model.clone(), device.clone(), n);
             agent.set_weight_noise(sample.clone());
             let mut r = Rollout::new(n);
-            let (mut keep, mut ended, mut acting) = (vec![false; n], Vec::new(), 0.0);
+            let (mut continuing, mut ended, mut acting) = (vec![false; n], Vec::new(), 0.0);
             let mut action_rng = crate::sim::seeds::rng_from(4, 0);
-            r.collect(
-                6,
-                &mut envs,
-                &mut agent,
-                &mut keep,
-                Some(&mut action_rng),
-                0.99,
-                1.0,
-                &mut ended,
-                &mut acting,
-            )
+            r.collect(Collection {
+                steps: 6,
+                envs: &mut envs,
+                agent: &mut agent,
+                continuing: &mut continuing,
+                noise: Some(&mut action_rng),
+                gamma: 0.99,
+                reward_scale: 1.0,
+                ended: &mut ended,
+                acting_s: &mut acting,
+            })
             .unwrap();
             assert_eq!(
                 r.weight_noise, sample,
