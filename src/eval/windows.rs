@@ -8,7 +8,7 @@ use rayon::prelude::*;
 use crate::config::{Config, Scenario};
 use crate::policy::orca::OrcaRobot;
 use crate::policy::{Policy, PolicyInput};
-use crate::predict::data::{FORMAT, WindowFile, WindowSet};
+use crate::predict::data::{WindowFile, WindowSet};
 use crate::predict::history::History;
 use crate::predict::{HORIZON, OBS_LEN, ObservationWindows};
 use crate::sensor::{Lidar, Scan};
@@ -139,13 +139,7 @@ pub fn collect(config: &Config, progress: bool) -> WindowFile {
     let train = collect_split(config, 0, d.train_episodes, &bar);
     let val = collect_split(config, d.train_episodes as u64, d.val_episodes, &bar);
     bar.finish_and_clear();
-    WindowFile {
-        format: FORMAT.into(),
-        fov_deg: config.sensor.fov_deg,
-        seed: d.seed,
-        train,
-        val,
-    }
+    WindowFile::new(config.sensor.fov_deg, d.seed, train, val)
 }
 
 #[cfg(test)]

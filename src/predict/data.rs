@@ -36,7 +36,7 @@ pub struct WindowFile {
     pub val: WindowSet,
 }
 
-pub(crate) const FORMAT: &str = "bnbrl-gst-windows-v1";
+const FORMAT: &str = "bnbrl-gst-windows-v1";
 
 impl WindowSet {
     pub fn empty(humans: usize) -> Self {
@@ -80,6 +80,18 @@ impl WindowSet {
 }
 
 impl WindowFile {
+    /// A file of this version's format holding `train` and `val`, collected at `fov_deg` from
+    /// the predictor-data seed `seed`.
+    pub fn new(fov_deg: f64, seed: u64, train: WindowSet, val: WindowSet) -> Self {
+        WindowFile {
+            format: FORMAT.into(),
+            fov_deg,
+            seed,
+            train,
+            val,
+        }
+    }
+
     pub fn save(&self, path: &Path) -> Result<()> {
         let bytes = postcard::to_stdvec(self).context("cannot encode the windows")?;
         crate::files::write_atomic(path, bytes)
