@@ -11,8 +11,8 @@ static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 use bnbrl::config::{Config, Scenario};
 use bnbrl::eval::runner::EpisodeRunner;
-use bnbrl::sim::Vec2;
 use bnbrl::sim::orca::{self, OrcaAgent, OrcaParams, OrcaWorkspace};
+use bnbrl::sim::{Planar, Vec2};
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 
 fn env_step(c: &mut Criterion) {

@@ -21,7 +21,7 @@ use bnbrl::sensor::{Lidar, Scan};
 use bnbrl::sim::orca::{OrcaAgent, OrcaParams, OrcaWorkspace, step_velocities};
 use bnbrl::sim::seeds::{SeedPurpose, episode_seed};
 use bnbrl::sim::world::human_pref_velocity;
-use bnbrl::sim::{Human, Vec2, World};
+use bnbrl::sim::{Human, Planar, Vec2, World};
 
 const K: usize = 5;
 

@@ -17,7 +17,7 @@ use bnbrl::policy::{self, PolicyInput};
 use bnbrl::rl::reward::{self, StepFacts};
 use bnbrl::sensor::{Lidar, Scan};
 use bnbrl::sim::seeds::{SeedPurpose, episode_seed};
-use bnbrl::sim::{Outcome, World};
+use bnbrl::sim::{Outcome, Planar, World};
 
 #[derive(Default, Clone, Copy)]
 struct Sums {

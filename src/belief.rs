@@ -241,6 +241,7 @@ mod tests {
     use crate::predict::Predictor;
     use crate::predict::const_vel::ConstantVelocity;
     use crate::sensor::SensedHuman;
+    use crate::sim::Planar;
 
     fn robot() -> Robot {
         Robot {

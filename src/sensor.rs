@@ -8,7 +8,7 @@
 
 use crate::config::{BlinkConfig, Scenario, SensorConfig};
 use crate::sim::geom::wrap_angle;
-use crate::sim::{Vec2, World};
+use crate::sim::{Planar, Vec2, World};
 
 /// Tolerance (rad) on the FoV boundary, so a bearing computed exactly at ±FoV/2 counts as
 /// inside despite rounding in `atan2`.
@@ -115,7 +115,7 @@ impl Lidar {
         if self.half_fov >= std::f64::consts::PI {
             return true;
         }
-        let bearing = wrap_angle(relative.angle() - heading);
+        let bearing = wrap_angle(relative.heading() - heading);
         bearing.abs() <= self.half_fov + BEARING_EPS
     }
 
@@ -163,7 +163,7 @@ fn is_occluded(id: usize, eye: Vec2, world: &World) -> bool {
         return false; // the eye is inside the disc: nothing can hide it
     }
     let half_width = (target.radius / d).asin();
-    let bearing = rel.angle();
+    let bearing = rel.heading();
     world.humans.iter().enumerate().any(|(j, o)| {
         if j == id {
             return false;
@@ -178,7 +178,7 @@ fn is_occluded(id: usize, eye: Vec2, world: &World) -> bool {
         } else {
             (o.radius / d_o).asin()
         };
-        wrap_angle(bearing - rel_o.angle()).abs() + half_width <= half_width_o
+        wrap_angle(bearing - rel_o.heading()).abs() + half_width <= half_width_o
     })
 }
 

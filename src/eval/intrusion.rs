@@ -7,7 +7,7 @@
 //! one detected before.
 
 use crate::sensor::Scan;
-use crate::sim::{Human, Vec2};
+use crate::sim::{Human, Planar, Vec2};
 
 /// K: look-ahead of the intrusion test (steps), the predictor's horizon.
 pub const INTRUSION_HORIZON: usize = 5;

@@ -144,6 +144,7 @@ impl EpisodeRunner {
 mod tests {
     use super::*;
     use crate::policy;
+    use crate::sim::Planar;
 
     #[test]
     fn episode_runs_to_an_outcome_and_counts_every_decision_step() {

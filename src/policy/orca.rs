@@ -7,8 +7,8 @@
 
 use crate::config::OrcaPolicyConfig;
 use crate::policy::{Policy, PolicyInput};
-use crate::sim::Vec2;
 use crate::sim::orca::{self, OrcaAgent, OrcaParams, OrcaWorkspace};
+use crate::sim::{Planar, Vec2};
 
 /// Tolerance (s) when comparing sensing times.
 const TIME_EPS: f64 = 1e-9;

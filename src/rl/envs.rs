@@ -17,7 +17,7 @@ use crate::policy::features::{BuilderState, FeatureBatch, ObservationBuilder, bu
 use crate::rl::reward::{self, StepFacts};
 use crate::sensor::{Lidar, Scan};
 use crate::sim::seeds::{SeedPurpose, episode_seed};
-use crate::sim::{Outcome, StepReport, Vec2, World};
+use crate::sim::{Outcome, Planar, StepReport, Vec2, World};
 
 /// One finished training episode.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

@@ -13,7 +13,7 @@
 
 use crate::config::RewardConfig;
 use crate::predict::HORIZON;
-use crate::sim::{Outcome, Vec2};
+use crate::sim::{Outcome, Planar, Vec2};
 
 /// The TGRF discomfort penalty for a gap of `d` metres (negative).
 pub fn danger_penalty(cfg: &RewardConfig, d: f64) -> f64 {

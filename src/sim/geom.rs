@@ -1,59 +1,52 @@
-//! Plain 2-D vector arithmetic in metres (positions) and metres per second (velocities).
+//! 2-D geometry in metres (positions) and metres per second (velocities), on nalgebra's
+//! `Vector2<f64>`.
 //!
-//! A tiny `Copy` struct instead of a nalgebra type: the simulator's inner loops only need
-//! dot/cross products and norms, and a plain struct keeps them allocation-free and obvious.
+//! nalgebra supplies the arithmetic, `dot`, `norm`, `norm_squared` and `perp` (the 2-D cross
+//! product x₁y₂ − y₁x₂); [`Planar`] adds what the simulator needs beyond them. Each of these
+//! computes with the same operations in the same order as the hand-written vector the
+//! simulator started with, so ORCA's results did not move by a bit when it switched
+//! (`docs/choices.md`).
 
-use std::ops::{Add, AddAssign, Div, Mul, Neg, Sub, SubAssign};
+/// A position (m) or velocity (m/s) in the world frame.
+pub type Vec2 = nalgebra::Vector2<f64>;
 
-#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
-pub struct Vec2 {
-    pub x: f64,
-    pub y: f64,
+/// What the simulator needs of a 2-D vector beyond nalgebra's own methods.
+pub trait Planar: Sized {
+    /// The zero vector, usable in `const` items.
+    const ZERO: Self;
+    /// Unit vector at `angle` radians from +x.
+    fn from_angle(angle: f64) -> Self;
+    /// Unit vector in the same direction; the zero vector stays zero (nalgebra's `normalize`
+    /// would give NaN).
+    fn normalized(self) -> Self;
+    /// Direction in radians in (-π, π].
+    fn heading(self) -> f64;
+    /// Rescaled to length `max_len` when longer; shorter vectors are returned unchanged.
+    fn clamp_norm(self, max_len: f64) -> Self;
+    /// Euclidean distance to `other`.
+    fn distance(self, other: Self) -> f64;
+    /// Both components finite.
+    fn is_finite(&self) -> bool;
 }
 
-impl Vec2 {
-    pub const ZERO: Vec2 = Vec2 { x: 0.0, y: 0.0 };
+impl Planar for Vec2 {
+    const ZERO: Vec2 = Vec2::new(0.0, 0.0);
 
-    pub const fn new(x: f64, y: f64) -> Self {
-        Vec2 { x, y }
-    }
-
-    /// Unit vector at `angle` radians from +x.
-    pub fn from_angle(angle: f64) -> Self {
+    fn from_angle(angle: f64) -> Vec2 {
         Vec2::new(angle.cos(), angle.sin())
     }
 
-    pub fn dot(self, other: Vec2) -> f64 {
-        self.x * other.x + self.y * other.y
-    }
-
-    /// 2-D cross product (determinant of the 2×2 matrix [self, other]).
-    pub fn det(self, other: Vec2) -> f64 {
-        self.x * other.y - self.y * other.x
-    }
-
-    pub fn norm_sq(self) -> f64 {
-        self.dot(self)
-    }
-
-    pub fn norm(self) -> f64 {
-        self.norm_sq().sqrt()
-    }
-
-    /// Unit vector in the same direction; the zero vector stays zero.
-    pub fn normalized(self) -> Vec2 {
+    fn normalized(self) -> Vec2 {
         let n = self.norm();
         if n > 0.0 { self / n } else { Vec2::ZERO }
     }
 
-    /// Direction in radians in (-π, π].
-    pub fn angle(self) -> f64 {
+    fn heading(self) -> f64 {
         self.y.atan2(self.x)
     }
 
-    /// Rescales to length `max_len` when longer; shorter vectors are returned unchanged.
-    pub fn clamp_norm(self, max_len: f64) -> Vec2 {
-        let n_sq = self.norm_sq();
+    fn clamp_norm(self, max_len: f64) -> Vec2 {
+        let n_sq = self.norm_squared();
         if n_sq > max_len * max_len {
             self * (max_len / n_sq.sqrt())
         } else {
@@ -61,68 +54,12 @@ impl Vec2 {
         }
     }
 
-    pub fn distance(self, other: Vec2) -> f64 {
+    fn distance(self, other: Vec2) -> f64 {
         (self - other).norm()
     }
 
-    pub fn is_finite(self) -> bool {
+    fn is_finite(&self) -> bool {
         self.x.is_finite() && self.y.is_finite()
-    }
-}
-
-impl Add for Vec2 {
-    type Output = Vec2;
-    fn add(self, o: Vec2) -> Vec2 {
-        Vec2::new(self.x + o.x, self.y + o.y)
-    }
-}
-
-impl AddAssign for Vec2 {
-    fn add_assign(&mut self, o: Vec2) {
-        self.x += o.x;
-        self.y += o.y;
-    }
-}
-
-impl Sub for Vec2 {
-    type Output = Vec2;
-    fn sub(self, o: Vec2) -> Vec2 {
-        Vec2::new(self.x - o.x, self.y - o.y)
-    }
-}
-
-impl SubAssign for Vec2 {
-    fn sub_assign(&mut self, o: Vec2) {
-        self.x -= o.x;
-        self.y -= o.y;
-    }
-}
-
-impl Mul<f64> for Vec2 {
-    type Output = Vec2;
-    fn mul(self, s: f64) -> Vec2 {
-        Vec2::new(self.x * s, self.y * s)
-    }
-}
-
-impl Mul<Vec2> for f64 {
-    type Output = Vec2;
-    fn mul(self, v: Vec2) -> Vec2 {
-        v * self
-    }
-}
-
-impl Div<f64> for Vec2 {
-    type Output = Vec2;
-    fn div(self, s: f64) -> Vec2 {
-        Vec2::new(self.x / s, self.y / s)
-    }
-}
-
-impl Neg for Vec2 {
-    type Output = Vec2;
-    fn neg(self) -> Vec2 {
-        Vec2::new(-self.x, -self.y)
     }
 }
 
@@ -147,15 +84,15 @@ pub fn wrap_angle(a: f64) -> f64 {
 /// along the whole step rather than only at its end points.
 pub fn first_entry_time(p0: Vec2, v: Vec2, radius: f64, horizon: f64) -> Option<f64> {
     let r_sq = radius * radius;
-    let c = p0.norm_sq() - r_sq;
+    let c = p0.norm_squared() - r_sq;
     if c < 0.0 {
         return Some(0.0);
     }
-    let a = v.norm_sq();
+    let a = v.norm_squared();
     if a == 0.0 {
         return None;
     }
-    let b = p0.dot(v);
+    let b = p0.dot(&v);
     if b >= 0.0 {
         // Moving apart (or tangentially): the distance only grows from its start value.
         return None;
@@ -172,11 +109,11 @@ pub fn first_entry_time(p0: Vec2, v: Vec2, radius: f64, horizon: f64) -> Option<
 /// Smallest distance (m) from the origin of a point moving from `p0` with velocity `v` during
 /// `[0, horizon]`.
 pub fn closest_approach(p0: Vec2, v: Vec2, horizon: f64) -> f64 {
-    let a = v.norm_sq();
+    let a = v.norm_squared();
     if a == 0.0 {
         return p0.norm();
     }
-    let s = (-p0.dot(v) / a).clamp(0.0, horizon);
+    let s = (-p0.dot(&v) / a).clamp(0.0, horizon);
     (p0 + v * s).norm()
 }
 

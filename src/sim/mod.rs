@@ -5,5 +5,5 @@ pub mod orca;
 pub mod seeds;
 pub mod world;
 
-pub use geom::Vec2;
+pub use geom::{Planar, Vec2};
 pub use world::{Human, Outcome, Robot, StepReport, World};

@@ -11,7 +11,7 @@
 //! The functions are pure over their inputs; `OrcaWorkspace` only holds reusable buffers so
 //! that a step allocates nothing once the buffers have grown to the crowd size.
 
-use super::geom::Vec2;
+use super::geom::{Planar, Vec2};
 use crate::config::OrcaConfig;
 
 /// RVO2's `RVO_EPSILON`: below this, two constraint lines count as parallel.
@@ -142,7 +142,7 @@ fn select_neighbors(
         if Some(j) == skip {
             continue;
         }
-        let dist_sq = (me.position - other.position).norm_sq();
+        let dist_sq = (me.position - other.position).norm_squared();
         if dist_sq >= range_sq {
             continue;
         }
@@ -167,7 +167,7 @@ pub fn orca_line(me: &OrcaAgent, other: &OrcaAgent, params: &OrcaParams) -> Line
     let inv_time_horizon = 1.0 / params.time_horizon;
     let relative_position = other.position - me.position;
     let relative_velocity = me.velocity - other.velocity;
-    let dist_sq = relative_position.norm_sq();
+    let dist_sq = relative_position.norm_squared();
     let combined_radius = me.radius + other.radius;
     let combined_radius_sq = combined_radius * combined_radius;
 
@@ -175,8 +175,8 @@ pub fn orca_line(me: &OrcaAgent, other: &OrcaAgent, params: &OrcaParams) -> Line
     if dist_sq > combined_radius_sq {
         // No collision: vector from the cut-off circle's centre to the relative velocity.
         let w = relative_velocity - relative_position * inv_time_horizon;
-        let w_length_sq = w.norm_sq();
-        let dot1 = w.dot(relative_position);
+        let w_length_sq = w.norm_squared();
+        let dot1 = w.dot(&relative_position);
         if dot1 < 0.0 && dot1 * dot1 > combined_radius_sq * w_length_sq {
             // Project on the cut-off circle.
             let w_length = w_length_sq.sqrt();
@@ -187,7 +187,7 @@ pub fn orca_line(me: &OrcaAgent, other: &OrcaAgent, params: &OrcaParams) -> Line
             // Project on the legs.
             let leg = (dist_sq - combined_radius_sq).sqrt();
             let (px, py) = (relative_position.x, relative_position.y);
-            direction = if relative_position.det(w) > 0.0 {
+            direction = if relative_position.perp(&w) > 0.0 {
                 // Left leg.
                 Vec2::new(
                     px * leg - py * combined_radius,
@@ -200,7 +200,7 @@ pub fn orca_line(me: &OrcaAgent, other: &OrcaAgent, params: &OrcaParams) -> Line
                     -px * combined_radius + py * leg,
                 ) / dist_sq
             };
-            let dot2 = relative_velocity.dot(direction);
+            let dot2 = relative_velocity.dot(&direction);
             u = direction * dot2 - relative_velocity;
         }
     } else {
@@ -246,8 +246,8 @@ fn linear_program1(
     result: &mut Vec2,
 ) -> bool {
     let line = lines[line_no];
-    let dot = line.point.dot(line.direction);
-    let discriminant = dot * dot + radius * radius - line.point.norm_sq();
+    let dot = line.point.dot(&line.direction);
+    let discriminant = dot * dot + radius * radius - line.point.norm_squared();
     if discriminant < 0.0 {
         // The speed disc fully invalidates this line.
         return false;
@@ -257,8 +257,8 @@ fn linear_program1(
     let mut t_right = -dot + sqrt_disc;
 
     for other in &lines[..line_no] {
-        let denominator = line.direction.det(other.direction);
-        let numerator = other.direction.det(line.point - other.point);
+        let denominator = line.direction.perp(&other.direction);
+        let numerator = other.direction.perp(&(line.point - other.point));
         if denominator.abs() <= RVO_EPSILON {
             // (Almost) parallel lines.
             if numerator < 0.0 {
@@ -280,13 +280,13 @@ fn linear_program1(
     }
 
     *result = if direction_opt {
-        if opt_velocity.dot(line.direction) > 0.0 {
+        if opt_velocity.dot(&line.direction) > 0.0 {
             line.point + line.direction * t_right
         } else {
             line.point + line.direction * t_left
         }
     } else {
-        let t = line.direction.dot(opt_velocity - line.point);
+        let t = line.direction.dot(&(opt_velocity - line.point));
         let t = if t < t_left {
             t_left
         } else if t > t_right {
@@ -311,13 +311,13 @@ fn linear_program2(
     *result = if direction_opt {
         // The optimisation velocity is a unit vector here.
         opt_velocity * radius
-    } else if opt_velocity.norm_sq() > radius * radius {
+    } else if opt_velocity.norm_squared() > radius * radius {
         opt_velocity.normalized() * radius
     } else {
         opt_velocity
     };
     for i in 0..lines.len() {
-        if lines[i].direction.det(lines[i].point - *result) > 0.0 {
+        if lines[i].direction.perp(&(lines[i].point - *result)) > 0.0 {
             // The current result violates line i: move to the best point on it.
             let previous = *result;
             if !linear_program1(lines, i, radius, opt_velocity, direction_opt, result) {
@@ -341,22 +341,22 @@ fn linear_program3(
     let mut distance = 0.0;
     for i in begin..lines.len() {
         let li = lines[i];
-        if li.direction.det(li.point - *result) <= distance {
+        if li.direction.perp(&(li.point - *result)) <= distance {
             continue;
         }
         // The result violates line i by more than the current worst penetration.
         proj.clear();
         for lj in &lines[..i] {
-            let determinant = li.direction.det(lj.direction);
+            let determinant = li.direction.perp(&lj.direction);
             let point = if determinant.abs() <= RVO_EPSILON {
-                if li.direction.dot(lj.direction) > 0.0 {
+                if li.direction.dot(&lj.direction) > 0.0 {
                     // Same direction: line j adds nothing.
                     continue;
                 }
                 // Opposite directions.
                 (li.point + lj.point) * 0.5
             } else {
-                li.point + li.direction * (lj.direction.det(li.point - lj.point) / determinant)
+                li.point + li.direction * (lj.direction.perp(&(li.point - lj.point)) / determinant)
             };
             proj.push(Line {
                 point,
@@ -369,7 +369,7 @@ fn linear_program3(
             // Only floating-point error can make this fail: keep the previous result.
             *result = previous;
         }
-        distance = li.direction.det(li.point - *result);
+        distance = li.direction.perp(&(li.point - *result));
     }
 }
 

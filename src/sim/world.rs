@@ -20,7 +20,7 @@
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-use super::geom::{Vec2, closest_approach, first_entry_time};
+use super::geom::{Planar, Vec2, closest_approach, first_entry_time};
 use super::orca::{self, OrcaAgent, OrcaParams, OrcaWorkspace};
 use super::seeds::rng_from;
 use crate::config::SimConfig;
@@ -211,7 +211,7 @@ impl World {
         self.robot.position = start;
         self.robot.goal = goal;
         self.robot.velocity = Vec2::ZERO;
-        self.robot.heading = (goal - start).angle();
+        self.robot.heading = (goal - start).heading();
 
         self.humans.clear();
         for i in 0..self.crowd_size {
@@ -371,7 +371,7 @@ impl World {
         self.robot.position += v_robot * dt;
         self.robot.velocity = v_robot;
         if v_robot.norm() > HEADING_SPEED_EPS {
-            self.robot.heading = v_robot.angle();
+            self.robot.heading = v_robot.heading();
         }
         self.advance_crowd();
 
@@ -542,7 +542,7 @@ mod tests {
                     assert!(h.position.distance(other.goal) >= min);
                 }
             }
-            let expected_heading = (w.robot.goal - w.robot.position).angle();
+            let expected_heading = (w.robot.goal - w.robot.position).heading();
             assert!((w.robot.heading - expected_heading).abs() < 1e-12);
         }
         assert!(

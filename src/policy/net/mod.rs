@@ -40,6 +40,7 @@ mod belief;
 mod dsrnn;
 mod hh_attn;
 mod input;
+mod legacy;
 
 pub use belief::{BeliefBranch, DeviceNoise, WeightNoise};
 pub use dsrnn::DsrnnNet;
@@ -59,10 +60,22 @@ pub struct SeqOutput {
     pub state: Tensor<2>,
 }
 
+/// The architecture between the inputs and the actor and critic heads. Its variant names
+/// are part of the weight files' tensor paths (`core.HhAttn.gru.…`), so renaming one
+/// needs a step in [`legacy`].
+// One per network: the size difference between the variants costs nothing worth a box.
+#[allow(clippy::large_enum_variant)]
+#[derive(Module, Debug)]
+pub enum Core {
+    /// `gst_hh_attn`, and with its belief branch `bnbrl_plus`, `bndnn` and `bnbrl`.
+    HhAttn(HhAttnNet),
+    /// `dsrnn`.
+    Dsrnn(DsrnnNet),
+}
+
 #[derive(Module, Debug)]
 pub struct ActorCritic {
-    hh_attn: Option<HhAttnNet>,
-    dsrnn: Option<DsrnnNet>,
+    core: Core,
     actor: Mlp,
     critic: Mlp,
     /// State-independent log standard deviation of each action component, init 0.
@@ -108,8 +121,8 @@ impl ActorCritic {
             path.display()
         );
         let w = config.policy.net.widths();
-        Self::from_config(config, device)
-            .try_load_file(path)
+        legacy::read_record(path)
+            .and_then(|record| Self::from_config(config, device).try_load_record(record))
             .map_err(|e| {
                 anyhow::anyhow!(
                     "policy weights at {} do not fit a `{}` network with {} human slots and \
@@ -136,7 +149,7 @@ impl ActorCritic {
         device: &Device,
     ) -> Self {
         let humans = super::features::slots(human_count);
-        let (hh_attn, dsrnn, core_dim, state_dim) = match kind {
+        let (core, core_dim, state_dim) = match kind {
             PolicyKind::GstHhAttn
             | PolicyKind::Bndnn
             | PolicyKind::Bnbrl
@@ -179,7 +192,7 @@ impl ActorCritic {
                     belief,
                     gru: GruCell::new(gru_in, gru_dim, device),
                 };
-                (Some(net), None, gru_dim, gru_dim)
+                (Core::HhAttn(net), gru_dim, gru_dim)
             }
             PolicyKind::Dsrnn => {
                 let e = w.edge_dim;
@@ -198,14 +211,13 @@ impl ActorCritic {
                     node_gru: GruCell::new(w.robot_embed + 2 * e, w.gru_dim, device),
                     humans,
                 };
-                (None, Some(net), w.gru_dim, humans * e + e + w.gru_dim)
+                (Core::Dsrnn(net), w.gru_dim, humans * e + e + w.gru_dim)
             }
             PolicyKind::Orca => panic!("ORCA has no network"),
         };
         let hid = w.head_hidden;
         ActorCritic {
-            hh_attn,
-            dsrnn,
+            core,
             actor: Mlp::new(
                 &[core_dim, hid, hid, ACTION_DIM],
                 Activation::Tanh,
@@ -232,7 +244,10 @@ impl ActorCritic {
     }
 
     fn belief_branch(&self) -> Option<&BeliefBranch> {
-        self.hh_attn.as_ref().and_then(|n| n.belief.as_ref())
+        match &self.core {
+            Core::HhAttn(net) => net.belief.as_ref(),
+            Core::Dsrnn(_) => None,
+        }
     }
 
     /// Whether the network has Bayes-by-Backprop layers (acts under a [`WeightNoise`]).
@@ -283,10 +298,9 @@ impl ActorCritic {
         state: Tensor<2>,
         noise: Option<&DeviceNoise>,
     ) -> SeqOutput {
-        let (core, state) = match (&self.hh_attn, &self.dsrnn) {
-            (Some(net), _) => net.forward(input, state, noise.map(|n| n.layers.as_slice())),
-            (_, Some(net)) => net.forward(input, state),
-            _ => unreachable!("an actor-critic has one architecture"),
+        let (core, state) = match &self.core {
+            Core::HhAttn(net) => net.forward(input, state, noise.map(|n| n.layers.as_slice())),
+            Core::Dsrnn(net) => net.forward(input, state),
         };
         let rows = core.dims()[0];
         let mut mean = self.actor.forward(core.clone());

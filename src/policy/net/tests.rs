@@ -289,3 +289,66 @@ fn bayesian_kinds_act_on_their_mean_weights_without_noise_and_differ_under_a_sam
             .is_none()
     );
 }
+
+/// Every float parameter's values, in visiting order.
+fn parameter_values(model: &ActorCritic) -> Vec<Vec<f32>> {
+    struct Values(Vec<Vec<f32>>);
+    impl burn::module::ModuleVisitor for Values {
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            self.0
+                .push(param.val().into_data().try_to_vec::<f32>().unwrap());
+        }
+    }
+    let mut v = Values(Vec::new());
+    model.visit(&mut v);
+    v.0
+}
+
+#[test]
+fn weight_files_from_before_the_core_enum_load_exactly_and_resave_in_the_current_paths() {
+    let device = Device::flex();
+    for kind in ["gst_hh_attn", "dsrnn", "bnbrl_plus"] {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("models")
+            .join(kind);
+        let config = crate::config::Config::load(&dir.join("config.toml")).unwrap();
+        let old_file = dir.join("model.bpk");
+        let old_names = burn_pack::Reader::from_file(&old_file)
+            .unwrap()
+            .tensor_names()
+            .len();
+        assert!(
+            burn_pack::Reader::from_file(&old_file)
+                .unwrap()
+                .tensor_names()
+                .iter()
+                .any(|n| n.starts_with("hh_attn.") || n.starts_with("dsrnn.")),
+            "{kind}: the shipped file is in the old layout (else this test tests nothing)"
+        );
+        let model = ActorCritic::load(&config, &old_file, &device).unwrap();
+        let tmp = tempfile::tempdir().unwrap();
+        let new_file = tmp.path().join("model.bpk");
+        crate::files::save_module(&model, &new_file).unwrap();
+        let reader = burn_pack::Reader::from_file(&new_file).unwrap();
+        let names = reader.tensor_names();
+        assert_eq!(names.len(), old_names, "{kind}");
+        assert!(
+            names
+                .iter()
+                .all(|n| !n.starts_with("hh_attn.") && !n.starts_with("dsrnn."))
+        );
+        assert!(names.iter().any(|n| n.starts_with("core.")), "{names:?}");
+        let reloaded = ActorCritic::load(&config, &new_file, &device).unwrap();
+        let (a, b) = (parameter_values(&model), parameter_values(&reloaded));
+        assert_eq!(a.len(), b.len());
+        for (x, y) in a.iter().zip(&b) {
+            assert!(
+                x.iter().zip(y).all(|(p, q)| p.to_bits() == q.to_bits()),
+                "{kind}: a tensor changed"
+            );
+        }
+        // And the fresh network it loaded into was overwritten, not kept.
+        let fresh = parameter_values(&ActorCritic::from_config(&config, &device));
+        assert!(a.iter().zip(&fresh).any(|(x, y)| x != y), "{kind}");
+    }
+}
