@@ -1,5 +1,6 @@
 //! Simulator throughput: one environment step (20 humans, 270° FoV, sensor and intrusion
-//! bookkeeping, no network) and the 20-agent ORCA solve alone.
+//! bookkeeping, no network), the same step through the safety shield, the shield alone, and
+//! the 20-agent ORCA solve alone.
 //!
 //! Run: `cargo bench --bench env_step`.
 
@@ -11,31 +12,65 @@ static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 use bnbrl::config::{Config, Scenario};
 use bnbrl::eval::runner::EpisodeRunner;
+use bnbrl::policy::shield::Shield;
 use bnbrl::sim::orca::{self, OrcaAgent, OrcaParams, OrcaWorkspace};
 use bnbrl::sim::{Planar, Vec2};
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 
 fn env_step(c: &mut Criterion) {
-    let config = Config::default();
-    let mut runner = EpisodeRunner::new(&config, Scenario::Standard, false);
-    let mut seed = 0;
-    runner.reset(seed);
     let mut group = c.benchmark_group("env");
     group.throughput(Throughput::Elements(1));
-    group.bench_function("step_20_humans_fov270", |b| {
+    for (name, shielded) in [
+        ("step_20_humans_fov270", false),
+        ("step_20_humans_fov270_shielded", true),
+    ] {
+        let mut config = Config::default();
+        config.shield.enabled = shielded;
+        let mut runner = EpisodeRunner::new(&config, Scenario::Standard, false);
+        let mut seed = 0;
+        runner.reset(seed);
+        group.bench_function(name, |b| {
+            b.iter(|| {
+                // Straight to the goal: a cheap, policy-free action. Episodes that end are
+                // reset (and their intrusion look-ahead completed), as a training loop would.
+                let robot = runner.world().robot;
+                let command = (robot.goal - robot.position).normalized();
+                let action = runner.shield_command(command, |_| None, std::iter::empty());
+                if runner.step(black_box(action)).is_some() {
+                    black_box(runner.finish(0, seed));
+                    seed += 1;
+                    runner.reset(seed);
+                }
+            })
+        });
+    }
+    group.finish();
+}
+
+/// The shield alone on a mid-episode scene (20 humans, 270°), with a command straight at the
+/// goal that it has to change.
+fn shield_only(c: &mut Criterion) {
+    let config = Config::default();
+    let mut runner = EpisodeRunner::new(&config, Scenario::Standard, false);
+    runner.reset(1);
+    for _ in 0..40 {
+        runner.step(Vec2::ZERO);
+    }
+    let mut shield = Shield::new(&config);
+    let robot = runner.world().robot;
+    let scan = runner.scan().clone();
+    let command = (robot.goal - robot.position).normalized();
+    c.bench_function("shield/filter_20_humans_fov270", |b| {
         b.iter(|| {
-            // Straight to the goal: a cheap, policy-free action. Episodes that end are reset
-            // (and their intrusion look-ahead completed), as a training loop would.
-            let robot = runner.world().robot;
-            let action = (robot.goal - robot.position).normalized();
-            if runner.step(black_box(action)).is_some() {
-                black_box(runner.finish(0, seed));
-                seed += 1;
-                runner.reset(seed);
-            }
+            black_box(shield.filter(
+                black_box(command),
+                &robot,
+                &scan,
+                |_| None,
+                std::iter::empty(),
+            ))
         })
     });
-    group.finish();
 }
 
 fn orca_only(c: &mut Criterion) {
@@ -66,5 +101,5 @@ fn orca_only(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, env_step, orca_only);
+criterion_group!(benches, env_step, shield_only, orca_only);
 criterion_main!(benches);

@@ -27,6 +27,8 @@
 #     --list              print one command per independent job (for GNU parallel or a cluster
 #                         scheduler) and exit; run them anywhere, then `--merge`
 #     --merge             only merge the per-job CSVs of a previous run into the output CSVs
+#     --shield            also evaluate every policy behind the safety shield (`bnbrl eval
+#                         --shield`): its rows (KIND+shield) follow each policy's own rows
 #
 # Every job writes its own CSV under <out>.parts/ (policy_fovF.csv, policy_blink.csv); the
 # final CSVs are these concatenated in table order, so jobs may finish in any order.
@@ -44,6 +46,7 @@ blink=0
 train_per_fov=0
 steps=2500000
 model_suffix=""
+shield=0
 mode=run
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -62,6 +65,7 @@ while [ $# -gt 0 ]; do
     --list) mode=list; shift ;;
     --merge) mode=merge; shift ;;
     --model-suffix) model_suffix="$2"; shift 2 ;;
+    --shield) shield=1; shift ;;
     -h|--help) sed -n '2,/^set -e/{/^#/p}' "$0" | cut -c3-; exit 0 ;;
     *) echo "unknown option: $1 (see --help)" >&2; exit 2 ;;
   esac
@@ -86,23 +90,33 @@ fi
 
 source scripts/models.sh
 
+# Each policy's evaluations without the shield, and with --shield also behind it: the flag
+# `bnbrl eval` gets and the suffix of the part files.
+variants=("")
+[ "$shield" = 1 ] && variants+=("_shield")
+variant_flag() { [ "$1" = "_shield" ] && echo " --shield" || true; }
+
 # The commands of every independent job, one per line.
 job_commands() {
   for policy in $policies; do
-    for fov in $fovs; do
-      local net=()
-      if learned "$policy" && [ "$train_per_fov" = 1 ]; then
-        local run="runs/sweep/${policy}_fov${fov}"
-        local train="$bin train --config configs/$policy.toml --set train.stages=[] --fov $fov --steps $steps --out $run --quiet"
-        # Resumes a run that was stopped, so a rescheduled job continues where it left off.
-        echo "if [ -f $run/checkpoint/state.bin ]; then $train --resume; else $train; fi && $bin eval --checkpoint $run --fov $fov $test_set$standard_outcomes --threads $threads --quiet --csv $parts/${policy}_fov${fov}.csv"
-      else
-        echo "$bin eval $(model_args "$policy" "$model_suffix") --fov $fov $test_set$standard_outcomes --threads $threads --quiet --csv $parts/${policy}_fov${fov}.csv"
+    for variant in "${variants[@]}"; do
+      local flag
+      flag="$(variant_flag "$variant")"
+      for fov in $fovs; do
+        local part="$parts/${policy}${variant}_fov${fov}.csv"
+        if learned "$policy" && [ "$train_per_fov" = 1 ]; then
+          local run="runs/sweep/${policy}_fov${fov}"
+          local train="$bin train --config configs/$policy.toml --set train.stages=[] --fov $fov --steps $steps --out $run --quiet"
+          # Resumes a run that was stopped, so a rescheduled job continues where it left off.
+          echo "if [ -f $run/checkpoint/state.bin ]; then $train --resume; else $train; fi && $bin eval --checkpoint $run --fov $fov $test_set$standard_outcomes$flag --threads $threads --quiet --csv $part"
+        else
+          echo "$bin eval $(model_args "$policy" "$model_suffix") --fov $fov $test_set$standard_outcomes$flag --threads $threads --quiet --csv $part"
+        fi
+      done
+      if [ "$blink" = 1 ]; then
+        echo "$bin eval $(model_args "$policy" "$model_suffix") --fov 270 --scenario blink $test_set$blink_outcomes$flag --threads $threads --quiet --csv $parts/${policy}${variant}_blink.csv"
       fi
     done
-    if [ "$blink" = 1 ]; then
-      echo "$bin eval $(model_args "$policy" "$model_suffix") --fov 270 --scenario blink $test_set$blink_outcomes --threads $threads --quiet --csv $parts/${policy}_blink.csv"
-    fi
   done
 }
 
@@ -123,17 +137,21 @@ merge() {
   mkdir -p "$(dirname "$out")"
   expected_header=""
   for policy in $policies; do
-    for fov in $fovs; do
-      check_part "$parts/${policy}_fov${fov}.csv"
+    for variant in "${variants[@]}"; do
+      for fov in $fovs; do
+        check_part "$parts/${policy}${variant}_fov${fov}.csv"
+      done
+      if [ "$blink" = 1 ]; then check_part "$parts/${policy}${variant}_blink.csv"; fi
     done
-    if [ "$blink" = 1 ]; then check_part "$parts/${policy}_blink.csv"; fi
   done
   local first=1
   : > "$out"
   for policy in $policies; do
-    for fov in $fovs; do
-      local part="$parts/${policy}_fov${fov}.csv"
-      if [ $first = 1 ]; then cat "$part" >> "$out"; first=0; else tail -n +2 "$part" >> "$out"; fi
+    for variant in "${variants[@]}"; do
+      for fov in $fovs; do
+        local part="$parts/${policy}${variant}_fov${fov}.csv"
+        if [ $first = 1 ]; then cat "$part" >> "$out"; first=0; else tail -n +2 "$part" >> "$out"; fi
+      done
     done
   done
   echo "wrote $out"
@@ -141,10 +159,12 @@ merge() {
     first=1
     : > "$blink_out"
     for policy in $policies; do
-      local part="$parts/${policy}_blink.csv"
-      # Keep the header and the blink row (the standard row is its Δ reference).
-      if [ $first = 1 ]; then head -n 1 "$part" >> "$blink_out"; first=0; fi
-      grep ',blink,' "$part" >> "$blink_out"
+      for variant in "${variants[@]}"; do
+        local part="$parts/${policy}${variant}_blink.csv"
+        # Keep the header and the blink row (the standard row is its Δ reference).
+        if [ $first = 1 ]; then head -n 1 "$part" >> "$blink_out"; first=0; fi
+        grep ',blink,' "$part" >> "$blink_out"
+      done
     done
     echo "wrote $blink_out"
   fi

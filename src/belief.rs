@@ -45,6 +45,20 @@ impl Belief {
         discount.powi(self.age as i32)
     }
 
+    /// A belief that human `id` stands at `position`, `age` steps old, with no history: a
+    /// fixture for the layers that read beliefs.
+    #[cfg(test)]
+    pub(crate) fn standing(id: usize, position: Vec2, age: u32) -> Belief {
+        Belief {
+            id,
+            generation: 0,
+            position,
+            trajectory: [position; HORIZON],
+            age,
+            history: [None; OBS_LEN],
+        }
+    }
+
     /// Steps of belief history within the last `OBS_LEN`.
     pub fn history_len(&self) -> usize {
         self.history.iter().filter(|p| p.is_some()).count()

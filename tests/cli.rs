@@ -129,11 +129,93 @@ fn orca_evaluation_writes_a_csv_row_with_every_metric() {
     );
     assert!(stdout(&out).contains("CR-u %"), "{}", stdout(&out));
     assert!(
+        row[24].is_empty() && row[25].is_empty(),
+        "no shield, no shield columns"
+    );
+    assert!(
         dir.path()
             .join("orca.configs/orca_standard_fov270.toml")
             .exists(),
         "resolved config saved"
     );
+}
+
+#[test]
+fn shielded_evaluation_names_its_rows_and_reports_and_records_the_shield() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv_path = dir.path().join("shielded.csv");
+    let rec = dir.path().join("rec");
+    let out = bnbrl(&[
+        "eval",
+        "--policy",
+        "orca",
+        "--shield",
+        "--episodes",
+        "6",
+        "--quiet",
+        "--csv",
+        csv_path.to_str().unwrap(),
+        "--record",
+        rec.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = stdout(&out);
+    assert!(text.contains("orca+shield"), "{text}");
+    assert!(text.contains("shield, standard 270°: changed"), "{text}");
+    let rows = csv_rows(&csv_path);
+    assert_eq!(&rows[0][0], "orca+shield");
+    let shield_pct: f64 = rows[0][24].parse().unwrap();
+    assert!((0.0..=100.0).contains(&shield_pct));
+    // Robot rows of the recording say whether the shield changed the command there.
+    let episode = std::fs::read_to_string(rec.join("episode_0001.csv")).unwrap();
+    let header: Vec<&str> = episode.lines().next().unwrap().split(',').collect();
+    let col = header.iter().position(|c| *c == "shielded").unwrap();
+    let flags: Vec<String> = episode
+        .lines()
+        .skip(1)
+        .filter(|l| l.contains(",robot,"))
+        .map(|l| l.split(',').nth(col).unwrap().to_string())
+        .collect();
+    assert!(flags.len() > 1);
+    assert!(
+        flags[..flags.len() - 1]
+            .iter()
+            .all(|f| f == "true" || f == "false"),
+        "{flags:?}"
+    );
+    // Its settings come from --set (or a config file); bad ones name the flag and the key.
+    let out = bnbrl(&[
+        "eval",
+        "--policy",
+        "orca",
+        "--shield",
+        "--episodes",
+        "2",
+        "--quiet",
+        "--set",
+        "shield.horizon_s=2.5",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let out = bnbrl(&[
+        "eval",
+        "--policy",
+        "orca",
+        "--shield",
+        "--set",
+        "shield.horizon_s=0",
+    ]);
+    fails_mentioning(&out, &["--set shield.horizon_s=0", "shield.horizon_s"]);
+    let out = bnbrl(&["eval", "--policy", "orca", "--set", "shield.horizn_s=1"]);
+    fails_mentioning(&out, &["shield.horizn_s"]);
+    // Training refuses the shield rather than ignoring it.
+    let cfg = dir.path().join("train.toml");
+    std::fs::write(
+        &cfg,
+        "[policy]\nkind = \"gst_hh_attn\"\n[shield]\nenabled = true\n",
+    )
+    .unwrap();
+    let out = bnbrl(&["train", "--config", cfg.to_str().unwrap()]);
+    fails_mentioning(&out, &["shield.enabled", "bnbrl eval --shield"]);
 }
 
 #[test]

@@ -62,3 +62,28 @@ fn stepping_episodes_allocates_nothing_after_warm_up() {
     assert!(steps > 100, "the episodes were too short to mean anything");
     assert_eq!(allocations, 0, "{allocations} allocations in {steps} steps");
 }
+
+#[test]
+fn shielded_episodes_allocate_nothing_after_warm_up() {
+    let mut config = Config::default();
+    config.shield.enabled = true;
+    let mut runner = EpisodeRunner::new(&config, Scenario::Blink, false);
+    let mut orca = policy::build(&config).unwrap();
+    for seed in 0..3 {
+        runner.run(orca.as_mut(), 0, seed);
+    }
+    let (mut steps, mut shielded) = (0, 0);
+    COUNTING.with(|c| c.set(true));
+    for seed in 3..13 {
+        let result = runner.run(orca.as_mut(), 0, seed);
+        steps += result.steps;
+        shielded += result.shield.map_or(0, |t| t.changed_steps);
+    }
+    COUNTING.with(|c| c.set(false));
+    let allocations = ALLOCATIONS.load(Ordering::Relaxed);
+    assert!(
+        steps > 100 && shielded > 0,
+        "{steps} steps, {shielded} shielded"
+    );
+    assert_eq!(allocations, 0, "{allocations} allocations in {steps} steps");
+}

@@ -43,6 +43,11 @@ pub struct EvalArgs {
     /// of them, with each seed's SR beside it (sets eval.seed and eval.seed_count).
     #[arg(long, value_name = "FIRST-LAST", value_parser = parse_seed_range, conflicts_with = "seed")]
     pub seeds: Option<(u64, usize)>,
+    /// `test` (default), or `validation`: the same episode count from the validation seed
+    /// stream, to choose settings without touching the test episodes (sets eval.split; the
+    /// seed column reads `val0`).
+    #[arg(long, value_enum)]
+    pub split: Option<crate::config::EvalSplit>,
     /// Write one CSV row per (policy, scenario, FoV) here; the resolved config goes beside it.
     #[arg(long, value_name = "PATH")]
     pub csv: Option<PathBuf>,
@@ -63,6 +68,15 @@ pub struct EvalArgs {
     /// samples averaged; overrides policy.bayes.eval_weights).
     #[arg(long, value_name = "MODE", value_parser = parse_eval_weights)]
     pub weights: Option<crate::config::EvalWeights>,
+    /// Pass every command through the safety shield (sets shield.enabled; its settings are
+    /// the config's `[shield]`); rows read `KIND+shield`.
+    #[arg(long)]
+    pub shield: bool,
+    /// Override one key of the evaluation's configuration (the config file's, else the
+    /// evaluated run's own), e.g. `--set shield.horizon_s=2`; the flags above win over a --set
+    /// of the same key.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<crate::config::KeyOverride>,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -163,7 +177,7 @@ pub(super) fn ensure_one_architecture(
 /// the result once. A violation names the flag when a flag set the value. The folders of the
 /// networks to evaluate ([`network_dirs`]) are the result's `eval.networks` (empty for ORCA).
 pub fn resolve_eval_config(args: &EvalArgs) -> Result<Config> {
-    let (mut config, origin) = match &args.config {
+    let (mut config, mut origin) = match &args.config {
         Some(path) => (Config::load(path)?, path.display().to_string()),
         None => (Config::default(), "built-in defaults".to_string()),
     };
@@ -174,6 +188,7 @@ pub fn resolve_eval_config(args: &EvalArgs) -> Result<Config> {
             // The run's own settings (sim, sensor, predictor) are the evaluation's defaults.
             config = run.clone();
             config.eval = crate::config::EvalConfig::default();
+            origin = dir.join("config.toml").display().to_string();
         }
         if let Some(kind) = args.policy {
             anyhow::ensure!(
@@ -206,8 +221,17 @@ pub fn resolve_eval_config(args: &EvalArgs) -> Result<Config> {
         config.sim.human_count = run.sim.human_count;
         config.eval.networks = networks;
     }
+    if !args.set.is_empty() {
+        config = config.with_overrides(&args.set, &origin)?;
+    }
     if let Some(w) = args.weights {
         config.policy.bayes.eval_weights = w;
+    }
+    if args.shield {
+        config.shield.enabled = true;
+    }
+    if let Some(split) = args.split {
+        config.eval.split = split;
     }
     let mut flags: Vec<(&str, &str)> = Vec::new();
     if let Some(kind) = args.policy {
@@ -237,14 +261,26 @@ pub fn resolve_eval_config(args: &EvalArgs) -> Result<Config> {
         config.eval.threads = threads;
         flags.push(("eval.threads", "--threads"));
     }
+    let set_flags: Vec<(String, String)> =
+        args.set.iter().map(|o| (o.key.clone(), o.flag())).collect();
+    flags.extend(set_flags.iter().map(|(k, f)| (k.as_str(), f.as_str())));
     validate_with_flags(&config, &origin, &flags)?;
     Ok(config)
 }
 
 /// The policy column of an evaluation's rows: the kind, and in brackets an ensemble's size
 /// (`ens:N`) and a Bayesian policy's sampled weights (`sample`, `mc:N`), e.g.
-/// `bnbrl_plus[ens:3,mc:4]`.
+/// `bnbrl_plus[ens:3,mc:4]`, then `+shield` when the safety shield is on.
 fn policy_label(config: &Config) -> String {
+    let label = policy_kind_label(config);
+    if config.shield.enabled {
+        format!("{label}+shield")
+    } else {
+        label
+    }
+}
+
+fn policy_kind_label(config: &Config) -> String {
     let mut tags = Vec::new();
     if config.eval.networks.len() > 1 {
         tags.push(format!("ens:{}", config.eval.networks.len()));
@@ -321,6 +357,17 @@ pub(super) fn run_eval(args: &EvalArgs) -> Result<()> {
     };
     let elapsed = started.elapsed().as_secs_f64();
     say!("{}", eval::format_table(&rows));
+    for r in &rows {
+        if let Some(pct) = r.shield_pct {
+            say!(
+                "shield, {} {}°: changed {pct:.1} % of the commands, by {} m/s on average",
+                r.scenario,
+                r.fov_deg,
+                r.shield_change_mps
+                    .map_or_else(|| "-".to_string(), |c| format!("{c:.3}"))
+            );
+        }
+    }
     if config.sim.human_count != 20 {
         say!(
             "note: {} humans per episode; the paper's figures are for 20.",

@@ -25,6 +25,18 @@ impl Scenario {
     }
 }
 
+/// Which seed stream an evaluation draws its episodes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum EvalSplit {
+    /// The test episodes: the figures a table reports.
+    #[default]
+    Test,
+    /// The validation episodes: for choosing settings (checkpoints, shield settings) without
+    /// touching the test episodes.
+    Validation,
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct EvalConfig {
@@ -39,6 +51,8 @@ pub struct EvalConfig {
     /// interval over all of them (1 = the protocol's single set of test episodes).
     #[serde(deserialize_with = "whole_number")]
     pub seed_count: usize,
+    /// `test`, or `validation` to draw the same number of episodes from the validation stream.
+    pub split: EvalSplit,
     pub scenario: Scenario,
     /// Worker threads for parallel episodes; 0 uses every core.
     #[serde(deserialize_with = "whole_number")]
@@ -56,6 +70,7 @@ impl Default for EvalConfig {
             episodes: 500,
             seed: 0,
             seed_count: 1,
+            split: EvalSplit::Test,
             scenario: Scenario::Standard,
             threads: 0,
             networks: Vec::new(),

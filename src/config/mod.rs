@@ -16,13 +16,14 @@ mod policy;
 mod predictor;
 mod reward;
 mod sensor;
+mod shield;
 mod sim;
 mod stages;
 mod train;
 
 use errors::Checker;
 pub use errors::{ConfigError, RangeViolation};
-pub use eval::{EvalConfig, Scenario};
+pub use eval::{EvalConfig, EvalSplit, Scenario};
 pub use overrides::KeyOverride;
 pub use policy::{
     BayesConfig, EvalWeights, NetConfig, NetPreset, NetWidths, OrcaPolicyConfig, PolicyConfig,
@@ -33,6 +34,7 @@ pub use predictor::{
 };
 pub use reward::RewardConfig;
 pub use sensor::{BlinkConfig, SensorConfig};
+pub use shield::ShieldConfig;
 pub use sim::{OrcaConfig, SimConfig};
 pub use stages::{StageInfo, TrainStage, stage_at};
 pub use train::{ComputeDevice, CurriculumStage, GradClip, TrainConfig};
@@ -50,6 +52,7 @@ pub struct Config {
     pub predictor: PredictorConfig,
     pub reward: RewardConfig,
     pub train: TrainConfig,
+    pub shield: ShieldConfig,
 }
 
 /// Reads a count so that a negative or fractional value gets a message with the allowed range
@@ -84,9 +87,28 @@ impl Config {
             path: path.to_path_buf(),
             reason,
         })?;
-        let origin = path.display().to_string();
+        Config::parse_with_overrides(&text, &path.display().to_string(), overrides)
+    }
+
+    /// This configuration with `--set KEY=VALUE` overrides applied, as
+    /// [`Config::load_with_overrides`] applies them to a file (`origin` names where `self` came
+    /// from in errors). Range violations are left to the caller.
+    pub fn with_overrides(
+        &self,
+        overrides: &[KeyOverride],
+        origin: &str,
+    ) -> Result<Config, ConfigError> {
+        Config::parse_with_overrides(&self.to_toml(), origin, overrides)
+    }
+
+    fn parse_with_overrides(
+        text: &str,
+        origin: &str,
+        overrides: &[KeyOverride],
+    ) -> Result<Config, ConfigError> {
+        let origin = origin.to_string();
         if overrides.is_empty() {
-            return Config::parse(&text, &origin);
+            return Config::parse(text, &origin);
         }
         let mut document: toml::Table =
             text.parse()
@@ -165,6 +187,7 @@ impl Config {
         self.predictor.check(&mut c);
         self.reward.check(&mut c);
         self.train.check(&mut c, self.sim.human_count);
+        self.shield.check(&mut c);
         match c.first {
             Some(v) => Err(v),
             None => self.validate_stages(),

@@ -154,6 +154,15 @@ fn out_of_range_values_name_key_and_range() {
     assert!(msg.contains("train.grad_clip"), "{msg}");
     let msg = parse_err("[eval]\nseed_count = 0\n");
     assert!(msg.contains("eval.seed_count = 0"), "{msg}");
+    let msg = parse_err("[shield]\nhorizon_s = 0.0\n");
+    assert!(msg.contains("shield.horizon_s = 0"), "{msg}");
+    assert!(msg.contains("0 < value ≤ 60"), "{msg}");
+    let msg = parse_err("[shield]\nmargin_m = -0.1\n");
+    assert!(msg.contains("shield.margin_m = -0.1"), "{msg}");
+    let msg = parse_err("[shield]\nbelief_growth_m_per_s = 20.0\n");
+    assert!(msg.contains("shield.belief_growth_m_per_s = 20"), "{msg}");
+    let msg = parse_err("[shield]\nhorizon = 2.0\n");
+    assert!(msg.contains("horizon"), "{msg}");
     // TOML integers stop at i64::MAX; a seed range past u64::MAX can only be built in code.
     let mut c = Config::default();
     c.eval.seed = u64::MAX;

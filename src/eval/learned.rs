@@ -21,8 +21,8 @@ use crate::policy::features::{ObservationBuilder, builder_for};
 use crate::policy::learned::{Agent, Decision};
 use crate::policy::net::{ActorCritic, WeightNoise};
 use crate::sim::Outcome;
-use crate::sim::Vec2;
 use crate::sim::seeds::mix64;
+use crate::sim::{Planar, Vec2};
 
 /// Episodes run side by side.
 pub const LOCKSTEP_ENVS: usize = 64;
@@ -76,6 +76,7 @@ pub fn evaluate_network(
     // (episode index, seed) of each slot; None once the queue is empty.
     let mut current: Vec<Option<(usize, u64)>> = vec![None; slots];
     let mut continuing = vec![false; slots];
+    let mut commands = vec![Vec2::ZERO; slots];
     let mut next = 0usize;
     let mut results: Vec<Option<EpisodeResult>> = vec![None; episodes];
 
@@ -105,19 +106,26 @@ pub fn evaluate_network(
         agent.act(&obs, &continuing, None, &mut decision);
         continuing.fill(true);
         let actions = &decision.actions;
+        // The shield (when on) reads the builder's tracks and beliefs, so it runs here, one
+        // environment after another, rather than in the parallel step.
+        for (s, runner) in runners.iter_mut().enumerate() {
+            let command = Vec2::new(f64::from(actions[2 * s]), f64::from(actions[2 * s + 1]));
+            commands[s] = if current[s].is_some() {
+                runner.shield_command(
+                    command,
+                    |id| builder.predicted_track(s, id),
+                    builder.beliefs(s),
+                )
+            } else {
+                command
+            };
+        }
         let outcomes: Vec<Option<Outcome>> = pool.install(|| {
             runners
                 .par_iter_mut()
                 .zip(current.par_iter())
-                .enumerate()
-                .map(|(s, (runner, slot))| {
-                    slot.and_then(|_| {
-                        runner.step(Vec2::new(
-                            f64::from(actions[2 * s]),
-                            f64::from(actions[2 * s + 1]),
-                        ))
-                    })
-                })
+                .zip(commands.par_iter())
+                .map(|((runner, slot), command)| slot.and_then(|_| runner.step(*command)))
                 .collect()
         });
         for (s, runner) in runners.iter().enumerate() {

@@ -30,6 +30,17 @@ pub struct EpisodeResult {
     /// The episode ended in a collision with a human the sensor did not detect in the scan
     /// the robot acted on (a blind-spot, out-of-range or blink collision).
     pub collided_unseen: bool,
+    /// What the safety shield did, when it was on.
+    pub shield: Option<ShieldTally>,
+}
+
+/// The safety shield's work over one episode.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ShieldTally {
+    /// Decision steps whose command it changed.
+    pub changed_steps: u32,
+    /// Sum over those steps of ‖executed − command‖ (m/s).
+    pub change_sum: f64,
 }
 
 impl EpisodeResult {
@@ -62,6 +73,11 @@ pub struct Summary {
     /// Mean over all intrusion steps of the minimum intruding distance (m); `None` without
     /// intrusions.
     pub intrusion_min_dist_m: Option<f64>,
+    /// Share of decision steps whose command the shield changed (%); `None` without a shield.
+    pub shield_pct: Option<f64>,
+    /// Mean ‖executed − command‖ over the changed steps (m/s); `None` without a shield or
+    /// without a change.
+    pub shield_change_mps: Option<f64>,
 }
 
 /// z for a two-sided 95 % interval.
@@ -100,6 +116,15 @@ pub fn summarize(results: &[EpisodeResult]) -> Summary {
     let succeeded = || results.iter().filter(|r| r.outcome == Outcome::Success);
     let intrusions: u32 = results.iter().map(|r| r.intrusion_steps).sum();
     let intrusion_dist: f64 = results.iter().map(|r| r.intrusion_min_dist_sum).sum();
+    let shielded = results.iter().any(|r| r.shield.is_some());
+    let tally = results
+        .iter()
+        .filter_map(|r| r.shield)
+        .fold(ShieldTally::default(), |a, t| ShieldTally {
+            changed_steps: a.changed_steps + t.changed_steps,
+            change_sum: a.change_sum + t.change_sum,
+        });
+    let decisions: u32 = results.iter().map(|r| r.decision_steps).sum();
     Summary {
         episodes: n,
         sr_pct: pct(successes),
@@ -111,6 +136,10 @@ pub fn summarize(results: &[EpisodeResult]) -> Summary {
         pl_m: mean(succeeded().map(|r| r.path_length)),
         itr_pct: mean(results.iter().map(|r| r.intrusion_pct())).unwrap_or(0.0),
         intrusion_min_dist_m: (intrusions > 0).then(|| intrusion_dist / f64::from(intrusions)),
+        shield_pct: shielded
+            .then(|| 100.0 * f64::from(tally.changed_steps) / f64::from(decisions.max(1))),
+        shield_change_mps: (tally.changed_steps > 0)
+            .then(|| tally.change_sum / f64::from(tally.changed_steps)),
     }
 }
 
@@ -165,10 +194,16 @@ pub struct EvalRow {
     /// so the spread between sets of test episodes is on record; empty for one seed.
     #[serde(default)]
     pub seed_sr_pct: Option<String>,
+    /// Shielded rows: the share of decision steps whose command the shield changed (%) and
+    /// the mean size of the change (m/s); empty without a shield.
+    #[serde(default)]
+    pub shield_pct: Option<f64>,
+    #[serde(default)]
+    pub shield_change_mps: Option<f64>,
 }
 
 /// The CSV header, kept stable for scripts (checked by a test).
-pub const CSV_HEADER: &str = "policy,scenario,fov_deg,episodes,seed,sr_pct,sr_ci_low_pct,sr_ci_high_pct,cr_pct,tr_pct,nt_s,pl_m,itr_pct,intrusion_min_dist_m,delta_sr_pct,delta_cr_pct,delta_tr_pct,delta_nt_s,delta_pl_m,delta_itr_pct,delta_intrusion_min_dist_m,cr_unseen_pct,delta_cr_unseen_pct,seed_sr_pct";
+pub const CSV_HEADER: &str = "policy,scenario,fov_deg,episodes,seed,sr_pct,sr_ci_low_pct,sr_ci_high_pct,cr_pct,tr_pct,nt_s,pl_m,itr_pct,intrusion_min_dist_m,delta_sr_pct,delta_cr_pct,delta_tr_pct,delta_nt_s,delta_pl_m,delta_itr_pct,delta_intrusion_min_dist_m,cr_unseen_pct,delta_cr_unseen_pct,seed_sr_pct,shield_pct,shield_change_mps";
 
 fn diff(a: Option<f64>, b: Option<f64>) -> Option<f64> {
     Some(a? - b?)
@@ -207,6 +242,8 @@ impl EvalRow {
             cr_unseen_pct: Some(s.cr_unseen_pct),
             delta_cr_unseen_pct: None,
             seed_sr_pct: None,
+            shield_pct: s.shield_pct,
+            shield_change_mps: s.shield_change_mps,
         }
     }
 
@@ -256,6 +293,7 @@ mod tests {
             intrusion_min_dist_sum: 0.0,
             min_gap: 0.2,
             collided_unseen: false,
+            shield: None,
         };
         let results = [
             episode(Outcome::Success),
@@ -295,6 +333,7 @@ mod tests {
             intrusion_min_dist_sum: dist_sum,
             min_gap: 1.0,
             collided_unseen: false,
+            shield: None,
         }
     }
 
@@ -387,9 +426,9 @@ mod tests {
         for (name, value) in header.iter().zip(&fields) {
             assert_eq!(
                 value.is_empty(),
-                name.starts_with("delta_") || *name == "seed_sr_pct",
-                "one seed's standard rows fill every column but the Δ ones and the per-seed \
-                 SRs ({name} = {value:?})"
+                name.starts_with("delta_") || *name == "seed_sr_pct" || name.starts_with("shield_"),
+                "one seed's unshielded standard rows fill every column but the Δ ones, the \
+                 per-seed SRs and the shield's ({name} = {value:?})"
             );
         }
     }

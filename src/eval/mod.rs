@@ -20,7 +20,7 @@ use anyhow::{Context, Result};
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::config::{Config, EvalConfig, Scenario};
+use crate::config::{Config, EvalConfig, EvalSplit, Scenario};
 use crate::policy;
 use crate::sim::Outcome;
 use crate::sim::seeds::{SeedPurpose, episode_seed};
@@ -56,16 +56,24 @@ pub fn pooled_episode_count(eval: &EvalConfig) -> usize {
 /// the per-seed evaluations.
 pub fn pooled_test_episode_seed(eval: &EvalConfig, index: usize) -> u64 {
     let seed = eval.seed + (index / eval.episodes) as u64;
-    test_episode_seed(seed, index % eval.episodes)
+    match eval.split {
+        EvalSplit::Test => test_episode_seed(seed, index % eval.episodes),
+        EvalSplit::Validation => validation_episode_seed(seed, index % eval.episodes),
+    }
 }
 
 /// The test seeds of an evaluation as its CSV rows and summary name them: `0` for one seed,
-/// `0-4` for seeds 0 to 4 pooled (the form `bnbrl eval --seeds` takes).
+/// `0-4` for seeds 0 to 4 pooled (the form `bnbrl eval --seeds` takes), prefixed `val` for
+/// the validation episodes (`val0-4`).
 pub fn seed_label(eval: &EvalConfig) -> String {
-    if eval.seed_count == 1 {
+    let seeds = if eval.seed_count == 1 {
         eval.seed.to_string()
     } else {
         format!("{}-{}", eval.seed, eval.seed + eval.seed_count as u64 - 1)
+    };
+    match eval.split {
+        EvalSplit::Test => seeds,
+        EvalSplit::Validation => format!("val{seeds}"),
     }
 }
 
@@ -428,6 +436,29 @@ mod tests {
     }
 
     #[test]
+    fn the_validation_split_draws_validation_episodes_and_says_so() {
+        let mut config = Config::default();
+        config.eval.seed = 2;
+        config.eval.episodes = 4;
+        let test: Vec<u64> = (0..4)
+            .map(|i| pooled_test_episode_seed(&config.eval, i))
+            .collect();
+        config.eval.split = EvalSplit::Validation;
+        let validation: Vec<u64> = (0..4)
+            .map(|i| pooled_test_episode_seed(&config.eval, i))
+            .collect();
+        assert_eq!(validation[3], validation_episode_seed(2, 3));
+        assert!(validation.iter().all(|v| !test.contains(v)));
+        assert_eq!(seed_label(&config.eval), "val2");
+        config.eval.seed_count = 3;
+        assert_eq!(seed_label(&config.eval), "val2-4");
+        assert_eq!(
+            pooled_test_episode_seed(&config.eval, 5),
+            validation_episode_seed(3, 1)
+        );
+    }
+
+    #[test]
     fn appending_checks_the_header_and_keeps_old_rows() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("sub/eval.csv");
@@ -443,6 +474,7 @@ mod tests {
             intrusion_min_dist_sum: 0.0,
             min_gap: 0.5,
             collided_unseen: false,
+            shield: None,
         }];
         let row = EvalRow::new("orca", "standard", 270.0, 0, &metrics::summarize(&results));
         write_rows(&path, std::slice::from_ref(&row), true).unwrap();

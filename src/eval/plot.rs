@@ -336,9 +336,12 @@ mod tests {
     use super::*;
     use crate::eval::metrics::CSV_HEADER;
 
+    /// A rows CSV of `body`, whose lines stop at `seed_sr_pct`: the (empty) shield columns
+    /// are added here.
     fn csv(dir: &Path, body: &str) -> std::path::PathBuf {
         let p = dir.join("rows.csv");
-        std::fs::write(&p, format!("{CSV_HEADER}\n{body}")).unwrap();
+        let rows: String = body.lines().map(|l| format!("{l},,\n")).collect();
+        std::fs::write(&p, format!("{CSV_HEADER}\n{rows}")).unwrap();
         p
     }
 
@@ -466,7 +469,7 @@ orca,blink,270.0,500,0,60.0,56.0,64.0,34.0,6.0,14.0,16.0,8.0,0.4,-4.0,4.0,0.0,0.
             std::fs::write(
                 &p,
                 format!(
-                    "{CSV_HEADER}\n{policy},standard,270.0,500,0,64.0,60.0,68.0,30.0,6.0,14.0,16.0,8.0,0.4,,,,,,,,10.0,,\n"
+                    "{CSV_HEADER}\n{policy},standard,270.0,500,0,64.0,60.0,68.0,30.0,6.0,14.0,16.0,8.0,0.4,,,,,,,,10.0,,,,\n"
                 ),
             )
             .unwrap();

@@ -41,6 +41,10 @@ pub struct RecordRow {
     /// Belief tracks: prediction step k = 1 … K.
     #[serde(default)]
     pub k: Option<u32>,
+    /// Robot rows of a shielded evaluation: whether the shield changed the command chosen at
+    /// this state (empty without a shield; absent in older files).
+    #[serde(default)]
+    pub shielded: Option<bool>,
 }
 
 pub const ROBOT: &str = "robot";
@@ -81,6 +85,7 @@ impl Recording {
             goal_y: r.goal.y,
             age: None,
             k: None,
+            shielded: None,
         });
         for (id, h) in world.humans.iter().enumerate() {
             self.rows.push(RecordRow {
@@ -101,7 +106,15 @@ impl Recording {
                 goal_y: h.goal.y,
                 age: None,
                 k: None,
+                shielded: None,
             });
+        }
+    }
+
+    /// Marks whether the shield changed the command chosen at the last recorded state.
+    pub fn mark_shielded(&mut self, changed: bool) {
+        if let Some(row) = self.rows.iter_mut().rev().find(|r| r.agent == ROBOT) {
+            row.shielded = Some(changed);
         }
     }
 
@@ -132,6 +145,7 @@ impl Recording {
                 goal_y: 0.0,
                 age: Some(b.age),
                 k,
+                shielded: None,
             };
             self.rows.push(row(BELIEF, b.position, None));
             for (k, p) in b.trajectory.iter().enumerate() {

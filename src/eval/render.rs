@@ -153,6 +153,25 @@ pub fn render_svg(recording: &Recording, opts: &RenderOptions, out: &Path) -> Re
             PathElement::new(vec![(x, y), (x + 20, y)], robot_colour.stroke_width(3))
         });
 
+    // Where the safety shield changed the command: a dot on the path at that state.
+    let shield_colour = RGBColor(240, 140, 0);
+    let shielded: Vec<(f64, f64)> = robot
+        .iter()
+        .filter(|r| r.shielded == Some(true))
+        .map(|r| (r.x, r.y))
+        .collect();
+    if !shielded.is_empty() {
+        chart
+            .draw_series(
+                shielded
+                    .iter()
+                    .map(|&p| Circle::new(p, 3, shield_colour.filled())),
+            )
+            .map_err(draw_err)?
+            .label("shielded step")
+            .legend(move |(x, y)| Circle::new((x + 10, y), 3, shield_colour.filled()));
+    }
+
     for (k, &s) in instants.iter().enumerate() {
         // Later instants are drawn more opaque, so the eye can order the snapshots in time.
         let fade = 0.25 + 0.75 * k as f64 / (instants.len().max(2) - 1) as f64;
@@ -370,6 +389,7 @@ mod tests {
             goal_y: 0.0,
             age,
             k,
+            shielded: None,
         };
         let mut rec = Recording {
             rows: vec![row(ROBOT, 0.0, None, None), row(BELIEF, 2.0, Some(7), None)],
@@ -400,6 +420,14 @@ mod tests {
         // Without belief rows there is no belief legend.
         rec.rows.truncate(1);
         render_svg(&rec, &opts, &out).unwrap();
-        assert!(!std::fs::read_to_string(&out).unwrap().contains("belief"));
+        let svg = std::fs::read_to_string(&out).unwrap();
+        assert!(!svg.contains("belief"));
+        assert!(!svg.contains("shielded step"));
+        // A state whose command the shield changed gets a dot and a legend entry.
+        rec.rows[0].shielded = Some(true);
+        render_svg(&rec, &opts, &out).unwrap();
+        let svg = std::fs::read_to_string(&out).unwrap();
+        assert!(svg.contains("shielded step"), "legend");
+        assert!(svg.contains("fill=\"#F08C00\""), "the dot");
     }
 }

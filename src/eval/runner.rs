@@ -2,10 +2,12 @@
 //! sensor, the intrusion bookkeeping and an optional trajectory recording. A step allocates
 //! nothing unless recording is on.
 
+use crate::belief::Belief;
 use crate::config::{Config, Scenario};
 use crate::eval::intrusion::{INTRUSION_HORIZON, IntrusionTracker};
-use crate::eval::metrics::EpisodeResult;
+use crate::eval::metrics::{EpisodeResult, ShieldTally};
 use crate::eval::record::Recording;
+use crate::policy::shield::{Shield, Track};
 use crate::policy::{Policy, PolicyInput};
 use crate::sensor::{Lidar, Scan};
 use crate::sim::{Outcome, Vec2, World};
@@ -20,6 +22,9 @@ pub struct EpisodeRunner {
     /// Set by the colliding step (the world names a human only on a collision, which ends the
     /// episode): the human hit was undetected in the scan the robot acted on.
     collided_unseen: bool,
+    /// The safety shield, when `shield.enabled`, and what it did this episode.
+    shield: Option<Shield>,
+    shield_tally: ShieldTally,
     recording: Option<Recording>,
 }
 
@@ -33,6 +38,8 @@ impl EpisodeRunner {
             path_length: 0.0,
             min_gap: f64::INFINITY,
             collided_unseen: false,
+            shield: config.shield.enabled.then(|| Shield::new(config)),
+            shield_tally: ShieldTally::default(),
             recording: record.then(Recording::default),
             world,
         }
@@ -53,6 +60,10 @@ impl EpisodeRunner {
         self.path_length = 0.0;
         self.min_gap = f64::INFINITY;
         self.collided_unseen = false;
+        self.shield_tally = ShieldTally::default();
+        if let Some(shield) = &mut self.shield {
+            shield.reset();
+        }
         self.lidar.scan(&self.world, &mut self.scan);
         if let Some(r) = &mut self.recording {
             r.clear();
@@ -62,6 +73,29 @@ impl EpisodeRunner {
 
     pub fn observation(&self) -> PolicyInput<'_> {
         PolicyInput::new(&self.world, &self.scan)
+    }
+
+    /// The velocity to execute for the policy's `command`: the shield's, given the policy's
+    /// predicted track of each detected human and its beliefs, when the shield is on; else
+    /// `command` itself. Call once per decision step, before [`EpisodeRunner::step`].
+    pub fn shield_command<'b>(
+        &mut self,
+        command: Vec2,
+        track: impl Fn(usize) -> Option<Track>,
+        beliefs: impl Iterator<Item = &'b Belief>,
+    ) -> Vec2 {
+        let Some(shield) = &mut self.shield else {
+            return command;
+        };
+        let out = shield.filter(command, &self.world.robot, &self.scan, track, beliefs);
+        if out.changed {
+            self.shield_tally.changed_steps += 1;
+            self.shield_tally.change_sum += out.change;
+        }
+        if let Some(r) = &mut self.recording {
+            r.mark_shielded(out.changed);
+        }
+        out.velocity
     }
 
     /// Applies the robot's command for one step and scans the new state. Returns the outcome
@@ -112,6 +146,7 @@ impl EpisodeRunner {
             intrusion_min_dist_sum: self.intrusion.min_dist_sum,
             min_gap: self.min_gap,
             collided_unseen: self.collided_unseen,
+            shield: self.shield.as_ref().map(|_| self.shield_tally),
         }
     }
 
@@ -132,7 +167,8 @@ impl EpisodeRunner {
         self.reset(seed);
         policy.reset();
         loop {
-            let action = policy.act(&self.observation());
+            let command = policy.act(&self.observation());
+            let action = self.shield_command(command, |_| None, std::iter::empty());
             if self.step(action).is_some() {
                 return self.finish(index, seed);
             }

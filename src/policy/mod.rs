@@ -6,6 +6,7 @@ pub mod features;
 pub mod learned;
 pub mod net;
 pub mod orca;
+pub mod shield;
 
 use crate::config::{Config, PolicyKind};
 use crate::sensor::Scan;

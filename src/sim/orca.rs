@@ -164,6 +164,17 @@ fn select_neighbors(
 /// The ORCA half-plane that `me` takes for the pair (`me`, `other`), with half of the
 /// avoidance effort (`v + ½u`).
 pub fn orca_line(me: &OrcaAgent, other: &OrcaAgent, params: &OrcaParams) -> Line {
+    orca_line_sharing(me, other, params, 0.5)
+}
+
+/// The ORCA half-plane through `v + share·u`: `share` = ½ is RVO2's reciprocal avoidance, 1
+/// makes `me` avoid alone (for an `other` that does not react to `me`).
+pub fn orca_line_sharing(
+    me: &OrcaAgent,
+    other: &OrcaAgent,
+    params: &OrcaParams,
+    share: f64,
+) -> Line {
     let inv_time_horizon = 1.0 / params.time_horizon;
     let relative_position = other.position - me.position;
     let relative_velocity = me.velocity - other.velocity;
@@ -219,9 +230,17 @@ pub fn orca_line(me: &OrcaAgent, other: &OrcaAgent, params: &OrcaParams) -> Line
         u = unit_w * (combined_radius * inv_time_step - w_length);
     }
     Line {
-        point: me.velocity + u * 0.5,
+        point: me.velocity + u * share,
         direction,
     }
+}
+
+/// Whether `velocity` lies in every line's permitted half-plane (on it counts as inside), the
+/// test RVO2's programs use.
+pub fn satisfies_all(lines: &[Line], velocity: Vec2) -> bool {
+    lines
+        .iter()
+        .all(|line| line.direction.perp(&(line.point - velocity)) <= 0.0)
 }
 
 /// The velocity closest to `pref_velocity` inside the speed disc that satisfies every line,

@@ -116,6 +116,11 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
         "policy.kind = \"{}\" is not a trainable network (choose dsrnn, gst_hh_attn, bndnn, bnbrl or bnbrl_plus)",
         config.policy.kind.name()
     );
+    anyhow::ensure!(
+        !config.shield.enabled,
+        "shield.enabled = true: training with the safety shield in the loop is not built; \
+         train without it and evaluate with `bnbrl eval --shield`"
+    );
     let dir = &config.train.out_dir;
     let paths = RunPaths::new(dir);
     // The checkpoint's state, read once: it says which stage to continue, and that stage
