@@ -47,30 +47,61 @@ fn env_step(c: &mut Criterion) {
     group.finish();
 }
 
-/// The shield alone on a mid-episode scene (20 humans, 270°), with a command straight at the
-/// goal that it has to change.
+/// The shield alone, 20 humans at 270°: on the first state of a straight drive to the goal
+/// whose command it changes (the expensive case: half-planes and a linear program), and on one
+/// it lets pass.
 fn shield_only(c: &mut Criterion) {
     let config = Config::default();
     let mut runner = EpisodeRunner::new(&config, Scenario::Standard, false);
-    runner.reset(1);
-    for _ in 0..40 {
-        runner.step(Vec2::ZERO);
-    }
     let mut shield = Shield::new(&config);
-    let robot = runner.world().robot;
-    let scan = runner.scan().clone();
-    let command = (robot.goal - robot.position).normalized();
-    c.bench_function("shield/filter_20_humans_fov270", |b| {
-        b.iter(|| {
-            black_box(shield.filter(
-                black_box(command),
-                &robot,
-                &scan,
-                |_| None,
-                std::iter::empty(),
-            ))
-        })
-    });
+    let straight = |runner: &EpisodeRunner| {
+        let robot = runner.world().robot;
+        (robot.goal - robot.position).normalized()
+    };
+    let mut scenes = Vec::new();
+    'episodes: for seed in 0..50 {
+        runner.reset(seed);
+        loop {
+            let command = straight(&runner);
+            let changed = Shield::new(&config)
+                .filter(
+                    command,
+                    &runner.world().robot,
+                    runner.scan(),
+                    |_| None,
+                    std::iter::empty(),
+                )
+                .changed;
+            if scenes.iter().all(|(_, _, _, c)| *c != changed) {
+                scenes.push((
+                    runner.world().robot,
+                    runner.scan().clone(),
+                    command,
+                    changed,
+                ));
+                if scenes.len() == 2 {
+                    break 'episodes;
+                }
+            }
+            if runner.step(command).is_some() {
+                break;
+            }
+        }
+    }
+    for (robot, scan, command, changed) in &scenes {
+        let name = if *changed { "changes" } else { "passes" };
+        c.bench_function(&format!("shield/filter_20_humans_fov270_{name}"), |b| {
+            b.iter(|| {
+                black_box(shield.filter(
+                    black_box(*command),
+                    robot,
+                    scan,
+                    |_| None,
+                    std::iter::empty(),
+                ))
+            })
+        });
+    }
 }
 
 fn orca_only(c: &mut Criterion) {
