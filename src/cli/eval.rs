@@ -261,10 +261,7 @@ pub fn resolve_eval_config(args: &EvalArgs) -> Result<Config> {
         config.eval.threads = threads;
         flags.push(("eval.threads", "--threads"));
     }
-    let set_flags: Vec<(String, String)> =
-        args.set.iter().map(|o| (o.key.clone(), o.flag())).collect();
-    flags.extend(set_flags.iter().map(|(k, f)| (k.as_str(), f.as_str())));
-    validate_with_flags(&config, &origin, &flags)?;
+    validate_with_flags(&config, &origin, &flags, &args.set)?;
     Ok(config)
 }
 

@@ -83,15 +83,24 @@ pub fn run() -> Result<()> {
     }
 }
 
-/// Validates a config whose values came from `origin` (a file or the defaults) and from
-/// command-line `flags` (`(key, flag)` pairs): a violation names the flag when a flag set the
-/// offending key, the origin otherwise.
-fn validate_with_flags(config: &Config, origin: &str, flags: &[(&str, &str)]) -> Result<()> {
+/// Validates a config whose values came from `origin` (a file or the defaults), from
+/// command-line `flags` (`(key, flag)` pairs) and from `--set` overrides: a violation names the
+/// flag that set the offending key (a dedicated flag before a --set of the same key), the
+/// origin otherwise.
+fn validate_with_flags(
+    config: &Config,
+    origin: &str,
+    flags: &[(&str, &str)],
+    set: &[crate::config::KeyOverride],
+) -> Result<()> {
     config.validate().map_err(|v| {
+        // The dedicated flags first: they win over a --set of the same key.
         let origin = flags
             .iter()
             .find(|(key, _)| *key == v.key)
-            .map_or(origin.to_string(), |(_, flag)| {
+            .map(|(_, flag)| flag.to_string())
+            .or_else(|| set.iter().find(|o| o.key == v.key).map(|o| o.flag()))
+            .map_or(origin.to_string(), |flag| {
                 format!("command-line flag {flag}")
             });
         v.with_origin(origin)

@@ -84,15 +84,12 @@ pub fn resolve_train_config(args: &TrainArgs) -> Result<Config> {
     if args.no_curriculum {
         config.train.curriculum.clear();
     }
-    // After the dedicated flags, so that a range error names them first when both set a key.
-    let set_flags: Vec<(String, String)> =
-        args.set.iter().map(|o| (o.key.clone(), o.flag())).collect();
-    flags.extend(
-        set_flags
-            .iter()
-            .map(|(key, flag)| (key.as_str(), flag.as_str())),
-    );
-    validate_with_flags(&config, &args.config.display().to_string(), &flags)?;
+    validate_with_flags(
+        &config,
+        &args.config.display().to_string(),
+        &flags,
+        &args.set,
+    )?;
     Ok(config)
 }
 

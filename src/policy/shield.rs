@@ -113,8 +113,7 @@ impl Shield {
                 if age_s > max_age || scan.detected.get(b.id).copied().unwrap_or(false) {
                     continue;
                 }
-                let velocity =
-                    (b.trajectory[HORIZON - 1] - b.position) / (HORIZON as f64 * self.dt);
+                let velocity = self.track_velocity(b.position, b.trajectory[HORIZON - 1]);
                 let radius = self.human_radius + self.settings.belief_growth_m_per_s * age_s;
                 self.constrain(&me, b.position, velocity, radius);
             }
@@ -146,14 +145,18 @@ impl Shield {
         if self.settings.use_predictions
             && let Some(t) = track(id)
         {
-            let last = t[HORIZON - 1];
-            let end = Vec2::new(f64::from(last[0]), f64::from(last[1]));
-            return (end - position) / (HORIZON as f64 * self.dt);
+            let [x, y] = t[HORIZON - 1];
+            return self.track_velocity(position, Vec2::new(f64::from(x), f64::from(y)));
         }
         match self.previous.get(id).copied().flatten() {
             Some((g, before)) if g == generation => (position - before) / self.dt,
             _ => Vec2::ZERO,
         }
+    }
+
+    /// The mean velocity (m/s) of a track from `position` now to `last`, K steps ahead.
+    fn track_velocity(&self, position: Vec2, last: Vec2) -> Vec2 {
+        (last - position) / (HORIZON as f64 * self.dt)
     }
 
     /// Adds the half-plane that keeps `me` clear of a disc of `radius` at `position` moving
