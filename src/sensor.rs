@@ -4,7 +4,11 @@
 //! (boundaries included) and its edge-to-edge distance is at most the range. FoV 0° detects
 //! nothing (the blind phase of the blink scenario); FoV 360° detects every bearing. Detected
 //! humans come with their identity (slot and respawn generation) and position; nothing else is
-//! sensed.
+//! sensed. The noisy scenario perturbs a scan afterwards ([`Lidar::perturb`]): missed
+//! detections and Gaussian position noise, drawn from a generator the caller seeds per episode.
+
+use rand::Rng;
+use rand_distr::StandardNormal;
 
 use crate::config::{BlinkConfig, Scenario, SensorConfig};
 use crate::sim::geom::wrap_angle;
@@ -81,6 +85,9 @@ pub struct Lidar {
     range: f64,
     occlusion: bool,
     blink: Option<BlinkSchedule>,
+    /// Standard deviation of the position noise per axis (m).
+    position_noise: f64,
+    miss_probability: f64,
 }
 
 impl Lidar {
@@ -95,10 +102,9 @@ impl Lidar {
             fov_is_zero: sensor.fov_deg <= 0.0,
             range: sensor.range,
             occlusion: sensor.occlusion,
-            blink: match scenario {
-                Scenario::Standard => None,
-                Scenario::Blink => Some(BlinkSchedule::from_config(blink)),
-            },
+            blink: (scenario == Scenario::Blink).then(|| BlinkSchedule::from_config(blink)),
+            position_noise: sensor.position_noise_m,
+            miss_probability: sensor.miss_probability,
         }
     }
 
@@ -150,6 +156,38 @@ impl Lidar {
                 });
             }
         }
+    }
+}
+
+impl Lidar {
+    /// Whether [`Lidar::perturb`] changes scans (`sensor.position_noise_m` or
+    /// `sensor.miss_probability` above 0).
+    pub fn is_noisy(&self) -> bool {
+        self.position_noise > 0.0 || self.miss_probability > 0.0
+    }
+
+    /// Perturbs the detections of `scan` in place: each detected human, in slot order, is
+    /// missed with probability `miss_probability` (one uniform draw), else its position moves
+    /// by N(0, σ²) per axis (two normal draws). A setting at 0 draws nothing, so a noiseless
+    /// sensor leaves both `scan` and `rng` untouched. Allocates nothing.
+    pub fn perturb(&self, scan: &mut Scan, rng: &mut impl Rng) {
+        if !self.is_noisy() {
+            return;
+        }
+        let (p_miss, sigma) = (self.miss_probability, self.position_noise);
+        let detected = &mut scan.detected;
+        scan.humans.retain_mut(|h| {
+            if p_miss > 0.0 && rng.random::<f64>() < p_miss {
+                detected[h.id] = false;
+                return false;
+            }
+            if sigma > 0.0 {
+                let dx: f64 = rng.sample(StandardNormal);
+                let dy: f64 = rng.sample(StandardNormal);
+                h.position += Vec2::new(dx, dy) * sigma;
+            }
+            true
+        });
     }
 }
 
@@ -311,6 +349,86 @@ mod tests {
         // t = 2.5 s: blind.
         l.scan(&w, &mut scan);
         assert!(scan.blind && scan.detected == vec![false] && scan.humans.is_empty());
+    }
+
+    fn noisy_lidar(position_noise_m: f64, miss_probability: f64) -> Lidar {
+        let sensor = SensorConfig {
+            fov_deg: 360.0,
+            position_noise_m,
+            miss_probability,
+            ..SensorConfig::default()
+        };
+        Lidar::new(&sensor, Scenario::Standard, &BlinkConfig::default())
+    }
+
+    /// 40 humans on a ring of 2 m around the robot, every one in view.
+    fn ring() -> World {
+        let points: Vec<Vec2> = (0..40)
+            .map(|i| Vec2::from_angle(f64::from(i) * 0.157) * 2.0)
+            .collect();
+        world_with(&points)
+    }
+
+    #[test]
+    fn a_noiseless_sensor_leaves_the_scan_and_the_generator_alone() {
+        use rand::SeedableRng;
+        let w = ring();
+        let l = noisy_lidar(0.0, 0.0);
+        assert!(!l.is_noisy());
+        let (mut scan, mut rng) = (Scan::default(), rand_chacha::ChaCha8Rng::seed_from_u64(5));
+        l.scan(&w, &mut scan);
+        let before = scan.clone();
+        l.perturb(&mut scan, &mut rng);
+        assert_eq!(scan, before);
+        let untouched = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        assert_eq!(rng, untouched, "no draw without noise");
+    }
+
+    #[test]
+    fn missed_detections_and_position_noise_follow_their_settings_reproducibly() {
+        use rand::SeedableRng;
+        let w = ring();
+        let perturbed = |l: &Lidar, seed: u64| {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let mut scan = Scan::default();
+            let mut all = Vec::new();
+            for _ in 0..50 {
+                l.scan(&w, &mut scan);
+                l.perturb(&mut scan, &mut rng);
+                all.push(scan.clone());
+            }
+            all
+        };
+        let missing = noisy_lidar(0.0, 0.2);
+        let scans = perturbed(&missing, 1);
+        assert_eq!(scans, perturbed(&missing, 1), "same seed, same noise");
+        assert_ne!(scans, perturbed(&missing, 2));
+        let kept: usize = scans.iter().map(|s| s.humans.len()).sum();
+        let share_missed = 1.0 - kept as f64 / 2000.0;
+        assert!((share_missed - 0.2).abs() < 0.03, "{share_missed}");
+        for s in &scans {
+            let flagged = s.detected.iter().filter(|&&d| d).count();
+            assert_eq!(flagged, s.humans.len(), "detected flags match the list");
+            assert!(
+                s.humans
+                    .iter()
+                    .all(|h| (h.position.norm() - 2.0).abs() < 1e-12)
+            );
+        }
+        let blurred = perturbed(&noisy_lidar(0.1, 0.0), 3);
+        let errors: Vec<f64> = blurred
+            .iter()
+            .flat_map(|s| &s.humans)
+            .map(|h| h.position - w.humans[h.id].position)
+            .flat_map(|d| [d.x, d.y])
+            .collect();
+        assert_eq!(
+            errors.len(),
+            2 * 2000,
+            "nobody missed without a miss probability"
+        );
+        let rms = (errors.iter().map(|e| e * e).sum::<f64>() / errors.len() as f64).sqrt();
+        assert!((rms - 0.1).abs() < 0.005, "per-axis σ {rms}");
     }
 
     #[test]

@@ -261,6 +261,105 @@ fn blink_evaluation_adds_delta_columns_against_standard() {
 }
 
 #[test]
+fn stress_scenarios_run_beside_standard_with_their_level_in_the_row() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv_path = dir.path().join("stress.csv");
+    let outcomes = dir.path().join("outcomes");
+    for (scenario, set) in [
+        ("crowd", "crowd.human_count=5"),
+        ("fast", "fast.speed_scale=1.5"),
+        ("reactive", "reactive.share=1"),
+        ("noisy", "noisy.miss_probability=0.05"),
+        ("occlusion", "eval.discomfort_distance_m=0.3"),
+    ] {
+        let out = bnbrl(&[
+            "eval",
+            "--policy",
+            "orca",
+            "--scenario",
+            scenario,
+            "--set",
+            set,
+            "--episodes",
+            "6",
+            "--quiet",
+            "--csv",
+            csv_path.to_str().unwrap(),
+            "--append",
+            "--outcomes",
+            outcomes.to_str().unwrap(),
+        ]);
+        assert!(out.status.success(), "{scenario}: {}", stderr(&out));
+        assert!(stdout(&out).contains("Δ vs std"), "{}", stdout(&out));
+    }
+    let rows = csv_rows(&csv_path);
+    let names: Vec<&str> = rows.iter().map(|r| &r[1]).collect();
+    assert_eq!(
+        names,
+        [
+            "standard",
+            "crowd5",
+            "standard",
+            "fast1.5x",
+            "standard",
+            "reactive1",
+            "standard",
+            "noisy0.1m5pct",
+            "standard",
+            "occlusion"
+        ]
+    );
+    // The comfort columns are filled in every row; the stress row's Δ SR is its own minus
+    // the standard row's.
+    let header: Vec<&str> = bnbrl::eval::metrics::CSV_HEADER.split(',').collect();
+    let col = |name: &str| header.iter().position(|c| *c == name).unwrap();
+    for r in &rows {
+        let disc: f64 = r[col("discomfort_pct")].parse().unwrap();
+        assert!((0.0..=100.0).contains(&disc));
+        assert!(r[col("min_separation_m")].parse::<f64>().unwrap() >= 0.0);
+    }
+    let sr = |r: &csv::StringRecord| r[col("sr_pct")].parse::<f64>().unwrap();
+    let delta: f64 = rows[1][col("delta_sr_pct")].parse().unwrap();
+    assert!((delta - (sr(&rows[1]) - sr(&rows[0]))).abs() < 1e-9);
+    assert!(outcomes.join("orca_crowd5_fov270.csv").exists());
+    // Several scenarios share one standard run.
+    let listed = dir.path().join("listed.csv");
+    let out = bnbrl(&[
+        "eval",
+        "--policy",
+        "orca",
+        "--scenario",
+        "crowd,occlusion,crowd",
+        "--episodes",
+        "4",
+        "--quiet",
+        "--csv",
+        listed.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let names: Vec<String> = csv_rows(&listed).iter().map(|r| r[1].to_string()).collect();
+    assert_eq!(names, ["standard", "crowd30", "occlusion"]);
+    assert!(
+        dir.path()
+            .join("listed.configs/orca_crowd30_fov270.toml")
+            .exists()
+    );
+    // Bad settings name their key.
+    let out = bnbrl(&[
+        "eval",
+        "--policy",
+        "orca",
+        "--scenario",
+        "noisy",
+        "--set",
+        "noisy.miss_probability=2",
+        "--episodes",
+        "2",
+    ]);
+    fails_mentioning(&out, &["noisy.miss_probability", "--set"]);
+}
+
+#[test]
 fn same_seed_gives_the_same_table_on_any_thread_count() {
     let a = bnbrl(&[
         "eval",

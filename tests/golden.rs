@@ -196,9 +196,12 @@ fn the_shipped_bnbrl_plus_outcomes_are_pinned_on_30_episodes_at_270() {
     assert_eq!(name, "bnbrl_plus_standard_fov270.csv");
     // The closest approach sums many rounded steps and can be near 0 m: AVX2 and AVX-512
     // kernels put it up to ≈ 4e-5 m apart, so it is compared to the millimetre.
+    // For the same reason a step whose gap sits at the discomfort distance may count on one
+    // machine and not on the other.
     let episode_fields = |col: &str| match col {
         "episode" | "seed" | "outcome" | "steps" | "time_s" => Field::Exact,
         "min_gap_m" => Field::Within(1e-3),
+        "discomfort_steps" => Field::Within(1.0),
         _ => Field::Near(1e-4),
     };
     check_golden(name, text, "episode", &episode_fields);
@@ -206,6 +209,9 @@ fn the_shipped_bnbrl_plus_outcomes_are_pinned_on_30_episodes_at_270() {
     let row_fields = |col: &str| match col {
         "policy" | "scenario" | "fov_deg" | "episodes" | "seed" | "sr_pct" | "cr_pct"
         | "tr_pct" | "nt_s" => Field::Exact,
+        "min_separation_m" => Field::Within(1e-3),
+        "discomfort_pct" => Field::Within(0.05),
+        "discomfort_gap_m" => Field::Within(5e-3),
         _ => Field::Near(1e-4),
     };
     check_golden("bnbrl_plus_rows_fov270.csv", &rows, "scenario", &row_fields);

@@ -87,3 +87,35 @@ fn shielded_episodes_allocate_nothing_after_warm_up() {
     );
     assert_eq!(allocations, 0, "{allocations} allocations in {steps} steps");
 }
+
+#[test]
+fn stress_scenarios_allocate_nothing_after_warm_up() {
+    let config = Config::default();
+    // The crowd scenario is a larger world: warm-up grows its buffers like any other.
+    for scenario in [
+        Scenario::Crowd,
+        Scenario::Fast,
+        Scenario::Reactive,
+        Scenario::Noisy,
+        Scenario::Occlusion,
+    ] {
+        let mut runner = EpisodeRunner::new(&config, scenario, false);
+        let mut orca = policy::build(&scenario.apply(&config)).unwrap();
+        for seed in 0..3 {
+            runner.run(orca.as_mut(), 0, seed);
+        }
+        let mut steps = 0;
+        let before = ALLOCATIONS.load(Ordering::Relaxed);
+        COUNTING.with(|c| c.set(true));
+        for seed in 3..8 {
+            steps += runner.run(orca.as_mut(), 0, seed).steps;
+        }
+        COUNTING.with(|c| c.set(false));
+        let allocations = ALLOCATIONS.load(Ordering::Relaxed) - before;
+        assert!(steps > 50, "{scenario:?}: only {steps} steps");
+        assert_eq!(
+            allocations, 0,
+            "{scenario:?}: {allocations} allocations in {steps} steps"
+        );
+    }
+}

@@ -26,9 +26,12 @@ pub struct EvalArgs {
     /// all, the shipped bnbrl_plus is evaluated.
     #[arg(long, value_enum)]
     pub policy: Option<PolicyKind>,
-    /// `standard`, or `blink` (intermittent sensor loss; also runs standard for the Δ columns).
-    #[arg(long, value_enum)]
-    pub scenario: Option<Scenario>,
+    /// `standard`; `blink` (intermittent sensor loss); or a stress scenario: `crowd`, `fast`,
+    /// `reactive`, `noisy`, `occlusion` (settings in `[crowd]`, `[fast]`, `[reactive]`,
+    /// `[noisy]`). Any but standard also runs standard, for the Δ row and `bnbrl compare`.
+    /// Several, comma-separated (`--scenario crowd,fast,noisy`), share one standard run.
+    #[arg(long, value_enum, value_delimiter = ',')]
+    pub scenario: Vec<Scenario>,
     /// Sensor field of view in degrees, 0 to 360 (overrides sensor.fov_deg).
     #[arg(long, value_name = "DEG", allow_negative_numbers = true)]
     pub fov: Option<f64>,
@@ -237,7 +240,7 @@ pub fn resolve_eval_config(args: &EvalArgs) -> Result<Config> {
     if let Some(kind) = args.policy {
         config.policy.kind = kind;
     }
-    if let Some(scenario) = args.scenario {
+    if let Some(&scenario) = args.scenario.first() {
         config.eval.scenario = scenario;
     }
     if let Some(fov) = args.fov {
@@ -310,7 +313,23 @@ pub(super) fn run_eval(args: &EvalArgs) -> Result<()> {
     let policy = policy_label(&config);
     let policy = policy.as_str();
     let fov = config.sensor.fov_deg;
-    let scenario = config.eval.scenario;
+    // The scenarios run after the standard one, each once, in the order given.
+    let requested = if args.scenario.is_empty() {
+        vec![config.eval.scenario]
+    } else {
+        args.scenario.clone()
+    };
+    let mut stressed: Vec<Scenario> = Vec::new();
+    for s in requested {
+        if s != Scenario::Standard && !stressed.contains(&s) {
+            stressed.push(s);
+        }
+    }
+    anyhow::ensure!(
+        args.record.is_none() || stressed.len() <= 1,
+        "--record records one scenario; --scenario lists {}",
+        stressed.len()
+    );
     let progress = !args.quiet;
     if let Some(dir) = &args.record {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
@@ -327,13 +346,14 @@ pub(super) fn run_eval(args: &EvalArgs) -> Result<()> {
                 networks: &networks,
             },
         )?;
+        let label = s.label(&config);
         if let Some(dir) = &args.outcomes {
-            let path = dir.join(row_file_name(policy, s, fov, "csv"));
+            let path = dir.join(row_file_name(policy, &label, fov, "csv"));
             eval::write_episode_index(&path, &results)?;
         }
         Ok(metrics::EvalRow::new(
             policy,
-            s.name(),
+            &label,
             fov,
             eval::seed_label(&config.eval),
             &metrics::summarize(&results),
@@ -343,15 +363,14 @@ pub(super) fn run_eval(args: &EvalArgs) -> Result<()> {
             config.eval.episodes,
         )))
     };
-    let rows = match scenario {
-        Scenario::Standard => vec![run(Scenario::Standard, args.record.as_deref())?],
-        Scenario::Blink => {
-            let standard = run(Scenario::Standard, None)?;
-            let blink =
-                run(Scenario::Blink, args.record.as_deref())?.with_deltas_against(&standard);
-            vec![standard, blink]
-        }
-    };
+    let standard = run(
+        Scenario::Standard,
+        args.record.as_deref().filter(|_| stressed.is_empty()),
+    )?;
+    let mut rows = vec![standard.clone()];
+    for &s in &stressed {
+        rows.push(run(s, args.record.as_deref())?.with_deltas_against(&standard));
+    }
     let elapsed = started.elapsed().as_secs_f64();
     say!("{}", eval::format_table(&rows));
     for r in &rows {
@@ -371,9 +390,26 @@ pub(super) fn run_eval(args: &EvalArgs) -> Result<()> {
             config.sim.human_count
         );
     }
+    if stressed.contains(&Scenario::Crowd) && config.policy.kind.is_learned() {
+        let crowd = Scenario::Crowd.apply(&config).sim.human_count;
+        let slots = crate::policy::features::slots(config.sim.human_count);
+        say!(
+            "note: {crowd} humans in the {} episodes; the network keeps its {slots} human slots{}",
+            Scenario::Crowd.label(&config),
+            if crowd > slots {
+                ", filled with the nearest detected humans (and the nearest beliefs)"
+            } else {
+                ""
+            }
+        );
+    }
+    let split = match config.eval.split {
+        crate::config::EvalSplit::Test => "test",
+        crate::config::EvalSplit::Validation => "validation",
+    };
     let episodes = if config.eval.seed_count == 1 {
         format!(
-            "{} test episode(s) per scenario, seed {}",
+            "{} {split} episode(s) per scenario, seed {}",
             config.eval.episodes, config.eval.seed
         )
     } else {
@@ -387,7 +423,7 @@ pub(super) fn run_eval(args: &EvalArgs) -> Result<()> {
             );
         }
         format!(
-            "{} test episodes per scenario pooled ({} from each of seeds {})",
+            "{} {split} episodes per scenario pooled ({} from each of seeds {})",
             eval::pooled_episode_count(&config.eval),
             config.eval.episodes,
             eval::seed_label(&config.eval)
@@ -404,12 +440,19 @@ pub(super) fn run_eval(args: &EvalArgs) -> Result<()> {
     );
     if let Some(path) = &args.csv {
         eval::write_rows(path, &rows, args.append)?;
-        let config_path = config_path_beside(path, policy, scenario, fov);
-        save_config(&config, &config_path)?;
+        // One resolved config per row; a stress row's names its scenario.
+        let mut saved = Vec::new();
+        for s in std::iter::once(Scenario::Standard).chain(stressed.iter().copied()) {
+            let mut row_config = config.clone();
+            row_config.eval.scenario = s;
+            let config_path = config_path_beside(path, policy, &s.label(&config), fov);
+            save_config(&row_config, &config_path)?;
+            saved.push(config_path.display().to_string());
+        }
         say!(
             "wrote {} (resolved config: {})",
             path.display(),
-            config_path.display()
+            saved.join(", ")
         );
     }
     if let Some(dir) = &args.record {
@@ -424,7 +467,7 @@ pub(super) fn run_eval(args: &EvalArgs) -> Result<()> {
 
 /// `results/x.csv` → `results/x.configs/<policy>_<scenario>_fov<deg>.toml`: one resolved
 /// config per row written, so appended sweeps keep the provenance of every row.
-fn config_path_beside(csv: &Path, policy: &str, scenario: Scenario, fov: f64) -> PathBuf {
+fn config_path_beside(csv: &Path, policy: &str, scenario: &str, fov: f64) -> PathBuf {
     let stem = csv
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
@@ -438,8 +481,8 @@ fn config_path_beside(csv: &Path, policy: &str, scenario: Scenario, fov: f64) ->
 
 /// `<policy>_<scenario>_fov<deg>.<ext>`: the name of a file belonging to one evaluation row
 /// (its resolved config, its per-episode outcomes).
-fn row_file_name(policy: &str, scenario: Scenario, fov: f64, ext: &str) -> String {
-    format!("{policy}_{}_fov{fov}.{ext}", scenario.name())
+fn row_file_name(policy: &str, scenario: &str, fov: f64, ext: &str) -> String {
+    format!("{policy}_{scenario}_fov{fov}.{ext}")
 }
 
 #[cfg(test)]
@@ -574,18 +617,8 @@ mod tests {
 
     #[test]
     fn config_files_of_appended_rows_do_not_collide() {
-        let a = config_path_beside(
-            Path::new("results/sweep.csv"),
-            "orca",
-            Scenario::Standard,
-            120.0,
-        );
-        let b = config_path_beside(
-            Path::new("results/sweep.csv"),
-            "orca",
-            Scenario::Standard,
-            150.0,
-        );
+        let a = config_path_beside(Path::new("results/sweep.csv"), "orca", "standard", 120.0);
+        let b = config_path_beside(Path::new("results/sweep.csv"), "orca", "standard", 150.0);
         assert_ne!(a, b);
         assert_eq!(
             a,

@@ -1,4 +1,4 @@
-//! `bnbrl render`: an episode drawn as an SVG.
+//! `bnbrl render`: an episode drawn as an SVG, still or animated.
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -22,6 +22,14 @@ pub struct RenderArgs {
     /// FoV of the wedge in degrees (default: the run's config.toml beside the episode).
     #[arg(long, value_name = "DEG")]
     pub fov: Option<f64>,
+    /// Write a self-contained animated SVG instead (plays in any browser, no script): every
+    /// step of the episode in real time, looping, with detections, beliefs, the FoV wedge
+    /// (dark during a blink), shielded steps and the time.
+    #[arg(long, conflicts_with = "at")]
+    pub animate: bool,
+    /// With --animate: write the still picture the animation shows during this step.
+    #[arg(long, value_name = "STEP", requires = "animate")]
+    pub frame: Option<usize>,
 }
 
 pub(super) fn run_render(args: &RenderArgs) -> Result<()> {
@@ -35,7 +43,11 @@ pub(super) fn run_render(args: &RenderArgs) -> Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| args.episode.with_extension("svg"));
-    eval::render::render_file(&args.episode, &out, args.at.clone(), args.fov)?;
+    if args.animate {
+        eval::animate::animate_file(&args.episode, &out, args.fov, args.frame)?;
+    } else {
+        eval::render::render_file(&args.episode, &out, args.at.clone(), args.fov)?;
+    }
     say!("wrote {}", out.display());
     Ok(())
 }

@@ -14,13 +14,39 @@ pub enum Scenario {
     Standard,
     /// Intermittent total sensor loss (see `[blink]`).
     Blink,
+    /// Another number of humans (`[crowd]`).
+    Crowd,
+    /// Faster humans (`[fast]`).
+    Fast,
+    /// Humans that see the robot and avoid it with ORCA (`[reactive]`).
+    Reactive,
+    /// Noisy positions and missed detections (`[noisy]`).
+    Noisy,
+    /// Humans hidden behind nearer humans are not detected.
+    Occlusion,
 }
 
 impl Scenario {
+    /// Every scenario, standard first.
+    pub const ALL: [Scenario; 7] = [
+        Scenario::Standard,
+        Scenario::Blink,
+        Scenario::Crowd,
+        Scenario::Fast,
+        Scenario::Reactive,
+        Scenario::Noisy,
+        Scenario::Occlusion,
+    ];
+
     pub fn name(self) -> &'static str {
         match self {
             Scenario::Standard => "standard",
             Scenario::Blink => "blink",
+            Scenario::Crowd => "crowd",
+            Scenario::Fast => "fast",
+            Scenario::Reactive => "reactive",
+            Scenario::Noisy => "noisy",
+            Scenario::Occlusion => "occlusion",
         }
     }
 }
@@ -57,6 +83,8 @@ pub struct EvalConfig {
     /// Worker threads for parallel episodes; 0 uses every core.
     #[serde(deserialize_with = "whole_number")]
     pub threads: usize,
+    /// A step whose robot–human gap (edge to edge) comes below this counts as discomfort (m).
+    pub discomfort_distance_m: f64,
     /// Training folders of the learned policy evaluated: one network, or several of one
     /// architecture as an ensemble (their mean actions averaged). `bnbrl eval` records here
     /// the folders it evaluated (`--checkpoint`, or the shipped model); in a config file it
@@ -73,6 +101,7 @@ impl Default for EvalConfig {
             split: EvalSplit::Test,
             scenario: Scenario::Standard,
             threads: 0,
+            discomfort_distance_m: 0.2,
             networks: Vec::new(),
         }
     }
@@ -94,5 +123,11 @@ impl EvalConfig {
             );
         }
         c.count("eval.threads", self.threads, 0, 1024);
+        c.closed(
+            "eval.discomfort_distance_m",
+            self.discomfort_distance_m,
+            0.0,
+            100.0,
+        );
     }
 }

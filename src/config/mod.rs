@@ -19,6 +19,7 @@ mod sensor;
 mod shield;
 mod sim;
 mod stages;
+mod stress;
 mod train;
 
 use errors::Checker;
@@ -37,6 +38,7 @@ pub use sensor::{BlinkConfig, SensorConfig};
 pub use shield::ShieldConfig;
 pub use sim::{OrcaConfig, SimConfig};
 pub use stages::{StageInfo, TrainStage, stage_at};
+pub use stress::{CrowdStress, FastStress, NoisyStress, ReactiveStress};
 pub use train::{ComputeDevice, CurriculumStage, GradClip, TrainConfig};
 
 /// Everything a run needs. Each section has its own defaults, so a TOML file only lists what it
@@ -53,6 +55,10 @@ pub struct Config {
     pub reward: RewardConfig,
     pub train: TrainConfig,
     pub shield: ShieldConfig,
+    pub crowd: CrowdStress,
+    pub fast: FastStress,
+    pub reactive: ReactiveStress,
+    pub noisy: NoisyStress,
 }
 
 /// Reads a count so that a negative or fractional value gets a message with the allowed range
@@ -188,6 +194,10 @@ impl Config {
         self.reward.check(&mut c);
         self.train.check(&mut c, self.sim.human_count);
         self.shield.check(&mut c);
+        self.crowd.check(&mut c);
+        self.fast.check(&mut c);
+        self.reactive.check(&mut c);
+        self.noisy.check(&mut c);
         match c.first {
             Some(v) => Err(v),
             None => self.validate_stages(),

@@ -14,6 +14,12 @@ pub struct SensorConfig {
     pub range: f64,
     /// When true, a human whose disc is fully hidden behind a nearer human's disc is not detected.
     pub occlusion: bool,
+    /// Standard deviation of the Gaussian noise added to each axis of every detected position
+    /// (m); 0, the reference, reports true positions.
+    pub position_noise_m: f64,
+    /// Probability that a human in the detection region is missed at a scan; 0 in the
+    /// reference.
+    pub miss_probability: f64,
 }
 
 impl Default for SensorConfig {
@@ -22,6 +28,8 @@ impl Default for SensorConfig {
             fov_deg: 270.0,
             range: 5.0,
             occlusion: false,
+            position_noise_m: 0.0,
+            miss_probability: 0.0,
         }
     }
 }
@@ -47,6 +55,8 @@ impl SensorConfig {
     pub(super) fn check(&self, c: &mut Checker) {
         c.closed("sensor.fov_deg", self.fov_deg, 0.0, 360.0);
         c.closed("sensor.range", self.range, 0.0, 1e3);
+        c.closed("sensor.position_noise_m", self.position_noise_m, 0.0, 5.0);
+        c.closed("sensor.miss_probability", self.miss_probability, 0.0, 1.0);
     }
 }
 

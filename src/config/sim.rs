@@ -39,6 +39,14 @@ pub struct SimConfig {
     pub respawn_at_goal: bool,
     pub robot_radius: f64,
     pub robot_v_max: f64,
+    /// Whether a human's preferred velocity toward a goal more than 1 m away has its own
+    /// preferred speed as norm; false (the reference) makes it a unit vector, which caps the
+    /// cruising speed at 1 m/s whatever `v_pref` is.
+    pub humans_cruise_at_v_pref: bool,
+    /// Share of the avoidance each human takes toward the robot, which it then sees as an
+    /// ORCA neighbour (½: reciprocal, 1: the human avoids alone); 0, the reference, makes the
+    /// humans ignore the robot.
+    pub human_robot_share: f64,
     /// ORCA of the humans among themselves (SPEC §1.1).
     pub human_orca: OrcaConfig,
 }
@@ -63,6 +71,8 @@ impl Default for SimConfig {
             respawn_at_goal: true,
             robot_radius: 0.3,
             robot_v_max: 1.0,
+            humans_cruise_at_v_pref: false,
+            human_robot_share: 0.0,
             human_orca: OrcaConfig::default(),
         }
     }
@@ -160,6 +170,7 @@ impl SimConfig {
         );
         c.open_closed("sim.robot_radius", s.robot_radius, 0.0, 10.0);
         c.open_closed("sim.robot_v_max", s.robot_v_max, 0.0, 100.0);
+        c.closed("sim.human_robot_share", s.human_robot_share, 0.0, 1.0);
         s.human_orca.check(
             c,
             [

@@ -17,7 +17,7 @@ use rayon::prelude::*;
 use super::metrics::EpisodeResult;
 use super::runner::EpisodeRunner;
 use crate::config::{Config, Scenario};
-use crate::policy::features::{ObservationBuilder, builder_for};
+use crate::policy::features::{ObservationBuilder, builder_for_crowd};
 use crate::policy::learned::{Agent, Decision};
 use crate::policy::net::{ActorCritic, WeightNoise};
 use crate::sim::Outcome;
@@ -61,7 +61,18 @@ pub fn evaluate_network(
     let mut runners: Vec<EpisodeRunner> = (0..slots)
         .map(|_| EpisodeRunner::new(config, scenario, record))
         .collect();
-    let mut builder = builder_for(config, slots)?;
+    // The stress scenarios change the world, never the network: a crowd larger than its
+    // slots fills them with the nearest humans.
+    let world_humans = scenario.apply(config).sim.human_count;
+    let network_slots = crate::policy::features::slots(config.sim.human_count);
+    anyhow::ensure!(
+        config.policy.kind != crate::config::PolicyKind::Dsrnn || world_humans <= network_slots,
+        "scenario {}: {world_humans} humans, but a dsrnn network keeps one spatial-edge state \
+         per human slot ({network_slots} here), so it cannot follow more humans than that; \
+         set crowd.human_count to at most {network_slots}",
+        scenario.label(config)
+    );
+    let mut builder = builder_for_crowd(config, slots, world_humans)?;
     let (first, others) = models
         .split_first()
         .ok_or_else(|| anyhow::anyhow!("no network to evaluate"))?;
@@ -265,6 +276,46 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn a_network_meets_larger_and_smaller_crowds_with_its_own_slots() {
+        // bnbrl flattens its belief slots into one MLP input: the most shape-bound kind.
+        let dir = tempfile::tempdir().unwrap();
+        let (mut c, model) = tiny_trained(dir.path(), PolicyKind::Bnbrl);
+        assert_eq!(c.sim.human_count, 3);
+        c.sensor.fov_deg = 360.0;
+        for crowd in [8, 1] {
+            c.crowd.human_count = crowd;
+            let results = evaluate_network(
+                &c,
+                Scenario::Crowd,
+                std::slice::from_ref(&model),
+                (4, &|i| 70 + i as u64),
+                false,
+                None,
+            )
+            .unwrap();
+            assert_eq!(results.len(), 4, "crowd {crowd}");
+            assert!(results.iter().all(|r| r.path_length.is_finite()));
+        }
+        let dir = tempfile::tempdir().unwrap();
+        let (mut c, model) = tiny_trained(dir.path(), PolicyKind::Dsrnn);
+        c.crowd.human_count = 8;
+        let err = evaluate_network(
+            &c,
+            Scenario::Crowd,
+            std::slice::from_ref(&model),
+            (2, &|i| i as u64),
+            false,
+            None,
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            err.contains("crowd8") && err.contains("crowd.human_count"),
+            "{err}"
+        );
     }
 
     #[test]

@@ -1,5 +1,7 @@
 //! Episode results and the table metrics of SPEC §8: SR with its 95 % Wilson interval, CR, TR,
-//! NT and PL over successful episodes, ITR, and the mean minimum distance during intrusions.
+//! NT and PL over successful episodes, ITR, and the mean minimum distance during intrusions;
+//! and the crowd-navigation literature's comfort metrics: discomfort frequency, the mean
+//! separation during discomfort and each episode's minimum separation (`docs/design.md` §8).
 
 use serde::{Deserialize, Serialize};
 
@@ -25,8 +27,14 @@ pub struct EpisodeResult {
     pub intrusion_steps: u32,
     /// Sum over intrusion steps of the minimum intruding distance (m).
     pub intrusion_min_dist_sum: f64,
-    /// Smallest robot–human gap over the episode (m, edge to edge; negative on collision).
+    /// Smallest robot–human gap over the episode (m, edge to edge; negative on collision,
+    /// +∞ without humans).
     pub min_gap: f64,
+    /// Steps without collision whose smallest robot–human gap was below the discomfort
+    /// distance (`eval.discomfort_distance_m`).
+    pub discomfort_steps: u32,
+    /// Sum over those steps of the step's smallest gap (m).
+    pub discomfort_gap_sum: f64,
     /// The episode ended in a collision with a human the sensor did not detect in the scan
     /// the robot acted on (a blind-spot, out-of-range or blink collision).
     pub collided_unseen: bool,
@@ -78,6 +86,13 @@ pub struct Summary {
     /// Mean ‖executed − command‖ over the changed steps (m/s); `None` without a shield or
     /// without a change.
     pub shield_change_mps: Option<f64>,
+    /// Share of all steps that were discomfort steps (%).
+    pub discomfort_pct: f64,
+    /// Mean smallest gap over the discomfort steps (m); `None` without one.
+    pub discomfort_gap_m: Option<f64>,
+    /// Mean over episodes of the episode's minimum separation (m, edge to edge, 0 for a
+    /// collision); episodes without humans are left out, `None` when none is left.
+    pub min_separation_m: Option<f64>,
 }
 
 /// z for a two-sided 95 % interval.
@@ -125,6 +140,9 @@ pub fn summarize(results: &[EpisodeResult]) -> Summary {
             change_sum: a.change_sum + t.change_sum,
         });
     let decisions: u32 = results.iter().map(|r| r.decision_steps).sum();
+    let steps: u64 = results.iter().map(|r| u64::from(r.steps)).sum();
+    let discomfort: u64 = results.iter().map(|r| u64::from(r.discomfort_steps)).sum();
+    let discomfort_gap: f64 = results.iter().map(|r| r.discomfort_gap_sum).sum();
     Summary {
         episodes: n,
         sr_pct: pct(successes),
@@ -140,6 +158,18 @@ pub fn summarize(results: &[EpisodeResult]) -> Summary {
             .then(|| 100.0 * f64::from(tally.changed_steps) / f64::from(decisions.max(1))),
         shield_change_mps: (tally.changed_steps > 0)
             .then(|| tally.change_sum / f64::from(tally.changed_steps)),
+        discomfort_pct: if steps == 0 {
+            0.0
+        } else {
+            100.0 * discomfort as f64 / steps as f64
+        },
+        discomfort_gap_m: (discomfort > 0).then(|| discomfort_gap / discomfort as f64),
+        min_separation_m: mean(
+            results
+                .iter()
+                .filter(|r| r.min_gap.is_finite())
+                .map(|r| r.min_gap.max(0.0)),
+        ),
     }
 }
 
@@ -200,10 +230,18 @@ pub struct EvalRow {
     pub shield_pct: Option<f64>,
     #[serde(default)]
     pub shield_change_mps: Option<f64>,
+    /// Discomfort frequency (%), the mean gap during discomfort (m) and the mean minimum
+    /// separation per episode (m); empty in rows written before them.
+    #[serde(default)]
+    pub discomfort_pct: Option<f64>,
+    #[serde(default)]
+    pub discomfort_gap_m: Option<f64>,
+    #[serde(default)]
+    pub min_separation_m: Option<f64>,
 }
 
 /// The CSV header, kept stable for scripts (checked by a test).
-pub const CSV_HEADER: &str = "policy,scenario,fov_deg,episodes,seed,sr_pct,sr_ci_low_pct,sr_ci_high_pct,cr_pct,tr_pct,nt_s,pl_m,itr_pct,intrusion_min_dist_m,delta_sr_pct,delta_cr_pct,delta_tr_pct,delta_nt_s,delta_pl_m,delta_itr_pct,delta_intrusion_min_dist_m,cr_unseen_pct,delta_cr_unseen_pct,seed_sr_pct,shield_pct,shield_change_mps";
+pub const CSV_HEADER: &str = "policy,scenario,fov_deg,episodes,seed,sr_pct,sr_ci_low_pct,sr_ci_high_pct,cr_pct,tr_pct,nt_s,pl_m,itr_pct,intrusion_min_dist_m,delta_sr_pct,delta_cr_pct,delta_tr_pct,delta_nt_s,delta_pl_m,delta_itr_pct,delta_intrusion_min_dist_m,cr_unseen_pct,delta_cr_unseen_pct,seed_sr_pct,shield_pct,shield_change_mps,discomfort_pct,discomfort_gap_m,min_separation_m";
 
 fn diff(a: Option<f64>, b: Option<f64>) -> Option<f64> {
     Some(a? - b?)
@@ -244,6 +282,9 @@ impl EvalRow {
             seed_sr_pct: None,
             shield_pct: s.shield_pct,
             shield_change_mps: s.shield_change_mps,
+            discomfort_pct: Some(s.discomfort_pct),
+            discomfort_gap_m: s.discomfort_gap_m,
+            min_separation_m: s.min_separation_m,
         }
     }
 
@@ -292,6 +333,8 @@ mod tests {
             intrusion_steps: 0,
             intrusion_min_dist_sum: 0.0,
             min_gap: 0.2,
+            discomfort_steps: 1,
+            discomfort_gap_sum: 0.1,
             collided_unseen: false,
             shield: None,
         };
@@ -332,6 +375,8 @@ mod tests {
             intrusion_steps,
             intrusion_min_dist_sum: dist_sum,
             min_gap: 1.0,
+            discomfort_steps: 1,
+            discomfort_gap_sum: 0.15,
             collided_unseen: false,
             shield: None,
         }
@@ -400,6 +445,31 @@ mod tests {
             .unwrap();
         assert_eq!(rows[0].cr_pct, 35.6);
         assert_eq!(rows[0].cr_unseen_pct, None);
+    }
+
+    #[test]
+    fn comfort_metrics_pool_steps_and_average_episode_minima() {
+        let mut a = episode(Outcome::Success, 40, 11.0, 0, 0.0);
+        (a.discomfort_steps, a.discomfort_gap_sum, a.min_gap) = (4, 0.4, 0.05);
+        let mut b = episode(Outcome::Collision, 10, 3.0, 0, 0.0);
+        (b.discomfort_steps, b.discomfort_gap_sum, b.min_gap) = (1, 0.15, -0.2);
+        let mut empty = episode(Outcome::Success, 50, 12.0, 0, 0.0);
+        (empty.discomfort_steps, empty.discomfort_gap_sum) = (0, 0.0);
+        empty.min_gap = f64::INFINITY; // no human in the episode
+        let s = summarize(&[a, b, empty]);
+        assert!((s.discomfort_pct - 100.0 * 5.0 / 100.0).abs() < 1e-12);
+        assert!((s.discomfort_gap_m.unwrap() - 0.55 / 5.0).abs() < 1e-12);
+        // (0.05 + 0, the collision counting as contact) / 2; the empty episode is left out.
+        assert!((s.min_separation_m.unwrap() - 0.025).abs() < 1e-12);
+        let none = summarize(&[empty]);
+        assert_eq!(
+            (
+                none.discomfort_pct,
+                none.discomfort_gap_m,
+                none.min_separation_m
+            ),
+            (0.0, None, None)
+        );
     }
 
     #[test]

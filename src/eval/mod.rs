@@ -1,12 +1,14 @@
 //! Evaluation (SPEC §8): the fixed test episodes run in parallel, their metrics, the summary
 //! table, the CSV rows, trajectory recordings and their rendering.
 
+pub mod animate;
 pub mod compare;
 pub mod intrusion;
 pub mod learned;
 pub mod metrics;
 pub mod paper;
 pub mod plot;
+pub mod plot_robustness;
 pub mod record;
 pub mod render;
 pub mod runner;
@@ -235,6 +237,7 @@ struct EpisodeIndexRow {
     path_length_m: f64,
     itr_pct: f64,
     min_gap_m: f64,
+    discomfort_steps: u32,
 }
 
 /// One line per episode (index, seed, outcome, steps, time, path length, ITR, smallest gap):
@@ -252,6 +255,7 @@ pub fn write_episode_index(path: &Path, results: &[EpisodeResult]) -> Result<()>
             path_length_m: r.path_length,
             itr_pct: r.intrusion_pct(),
             min_gap_m: r.min_gap,
+            discomfort_steps: r.discomfort_steps,
         })?;
     }
     let bytes = w
@@ -280,8 +284,14 @@ pub fn format_table(rows: &[EvalRow]) -> String {
         .max()
         .unwrap_or(0)
         .max(12);
+    let sw = rows
+        .iter()
+        .map(|r| r.scenario.len())
+        .max()
+        .unwrap_or(0)
+        .max(9);
     out.push_str(&format!(
-        "{:<w$} {:<9} {:>5} {:>21} {:>6} {:>7} {:>6} {:>7} {:>7} {:>6} {:>8} {:>9}\n",
+        "{:<w$} {:<sw$} {:>5} {:>21} {:>6} {:>7} {:>6} {:>7} {:>7} {:>6} {:>8} {:>7} {:>8} {:>9}\n",
         "policy",
         "scenario",
         "FoV",
@@ -293,6 +303,8 @@ pub fn format_table(rows: &[EvalRow]) -> String {
         "PL m",
         "ITR %",
         "d_int m",
+        "Disc %",
+        "minsep m",
         "paper SR"
     ));
     for r in rows {
@@ -304,7 +316,7 @@ pub fn format_table(rows: &[EvalRow]) -> String {
             _ => None,
         };
         out.push_str(&format!(
-            "{:<w$} {:<9} {:>5} {:>21} {:>6.1} {:>7} {:>6.1} {:>7} {:>7} {:>6.2} {:>8} {:>9}\n",
+            "{:<w$} {:<sw$} {:>5} {:>21} {:>6.1} {:>7} {:>6.1} {:>7} {:>7} {:>6.2} {:>8} {:>7} {:>8} {:>9}\n",
             r.policy,
             r.scenario,
             r.fov_deg,
@@ -319,11 +331,13 @@ pub fn format_table(rows: &[EvalRow]) -> String {
             opt(r.pl_m, 2),
             r.itr_pct,
             opt(r.intrusion_min_dist_m, 3),
+            opt(r.discomfort_pct, 2),
+            opt(r.min_separation_m, 3),
             opt(paper, 0),
         ));
         if r.delta_sr_pct.is_some() {
             out.push_str(&format!(
-                "{:<w$} {:<9} {:>5} {:>21} {:>6} {:>7} {:>6} {:>7} {:>7} {:>6} {:>8}\n",
+                "{:<w$} {:<sw$} {:>5} {:>21} {:>6} {:>7} {:>6} {:>7} {:>7} {:>6} {:>8}\n",
                 "",
                 "Δ vs std",
                 "",
@@ -473,6 +487,8 @@ mod tests {
             intrusion_steps: 0,
             intrusion_min_dist_sum: 0.0,
             min_gap: 0.5,
+            discomfort_steps: 0,
+            discomfort_gap_sum: 0.0,
             collided_unseen: false,
             shield: None,
         }];
@@ -498,5 +514,53 @@ mod tests {
         assert!(lines[1].trim_end().ends_with("64"), "{table}");
         assert!(lines[2].trim_end().ends_with("63"), "{table}");
         assert!(lines[3].contains("Δ vs std"), "{table}");
+    }
+}
+
+#[cfg(test)]
+mod stress_tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(24))]
+
+        /// Every scenario, at random settings within their allowed ranges, runs to rows whose
+        /// every number is finite (or empty).
+        #[test]
+        fn stress_scenarios_never_panic_or_yield_non_finite_metrics(
+            which in 0usize..Scenario::ALL.len(),
+            humans in 0usize..40,
+            speed_scale in 0.05f64..4.0,
+            share in 0.01f64..1.0,
+            sigma in 0.0f64..0.5,
+            miss in 0.0f64..1.0,
+            fov in 0.0f64..360.0,
+            seed in 0u64..1000,
+        ) {
+            let mut c = Config::default();
+            (c.eval.episodes, c.eval.threads, c.eval.seed) = (2, 1, seed);
+            c.sim.time_limit_s = 5.0;
+            c.sensor.fov_deg = fov;
+            c.crowd.human_count = humans;
+            c.fast.speed_scale = speed_scale;
+            c.reactive.share = share;
+            (c.noisy.position_sigma_m, c.noisy.miss_probability) = (sigma, miss);
+            prop_assert!(c.validate().is_ok());
+            let scenario = Scenario::ALL[which];
+            let opts = EvalOptions { record_dir: None, progress: false, networks: &[] };
+            let results = evaluate(&c, scenario, &opts).unwrap();
+            prop_assert_eq!(results.len(), 2);
+            let row = EvalRow::new("orca", &scenario.label(&c), fov, seed, &metrics::summarize(&results));
+            let mut w = csv::Writer::from_writer(vec![]);
+            w.serialize(&row).unwrap();
+            let text = String::from_utf8(w.into_inner().unwrap()).unwrap();
+            let values = text.lines().nth(1).unwrap();
+            for (name, value) in metrics::CSV_HEADER.split(',').zip(values.split(',')) {
+                if let Ok(v) = value.parse::<f64>() {
+                    prop_assert!(v.is_finite(), "{} = {} in {:?}", name, value, scenario);
+                }
+            }
+        }
     }
 }

@@ -61,7 +61,7 @@ pub fn read_row_files(paths: &[std::path::PathBuf]) -> Result<Vec<EvalRow>> {
 }
 
 /// Policies in the order of the paper's tables, then any others alphabetically.
-fn policy_order(rows: &[&EvalRow]) -> Vec<String> {
+pub(super) fn policy_order(rows: &[&EvalRow]) -> Vec<String> {
     let mut names: Vec<String> = rows.iter().map(|r| r.policy.clone()).collect();
     names.sort();
     names.dedup();
@@ -75,7 +75,7 @@ fn policy_order(rows: &[&EvalRow]) -> Vec<String> {
     names
 }
 
-fn colour(i: usize) -> RGBColor {
+pub(super) fn colour(i: usize) -> RGBColor {
     const C: [RGBColor; 8] = [
         RGBColor(90, 90, 90),
         RGBColor(150, 100, 40),
@@ -134,7 +134,7 @@ pub fn plot_sweep(rows: &[EvalRow], out: &Path) -> Result<()> {
 
 /// An I-beam at `x` from the row's SR interval bottom to its top, caps `half_cap` wide (x
 /// units); none for a zero-width interval (nothing to show).
-fn interval_bar(
+pub(super) fn interval_bar(
     x: f64,
     half_cap: f64,
     r: &EvalRow,
@@ -336,11 +336,11 @@ mod tests {
     use super::*;
     use crate::eval::metrics::CSV_HEADER;
 
-    /// A rows CSV of `body`, whose lines stop at `seed_sr_pct`: the (empty) shield columns
-    /// are added here.
+    /// A rows CSV of `body`, whose lines stop at `seed_sr_pct`: the (empty) shield and
+    /// comfort columns are added here.
     fn csv(dir: &Path, body: &str) -> std::path::PathBuf {
         let p = dir.join("rows.csv");
-        let rows: String = body.lines().map(|l| format!("{l},,\n")).collect();
+        let rows: String = body.lines().map(|l| format!("{l},,,,,\n")).collect();
         std::fs::write(&p, format!("{CSV_HEADER}\n{rows}")).unwrap();
         p
     }
@@ -469,7 +469,7 @@ orca,blink,270.0,500,0,60.0,56.0,64.0,34.0,6.0,14.0,16.0,8.0,0.4,-4.0,4.0,0.0,0.
             std::fs::write(
                 &p,
                 format!(
-                    "{CSV_HEADER}\n{policy},standard,270.0,500,0,64.0,60.0,68.0,30.0,6.0,14.0,16.0,8.0,0.4,,,,,,,,10.0,,,,\n"
+                    "{CSV_HEADER}\n{policy},standard,270.0,500,0,64.0,60.0,68.0,30.0,6.0,14.0,16.0,8.0,0.4,,,,,,,,10.0,,,,,,,\n"
                 ),
             )
             .unwrap();

@@ -314,6 +314,18 @@ fn draw_beliefs<DB: DrawingBackend>(
 
 /// Reads a recording and renders it, taking FoV and range from the run's `config.toml` beside
 /// it when present (`fov_override` wins).
+/// The config.toml `eval --record` saved beside an episode recording, or the defaults when
+/// there is none.
+pub(crate) fn recording_config(input: &Path) -> Result<crate::config::Config> {
+    let config_path = input.parent().unwrap_or(Path::new(".")).join("config.toml");
+    if config_path.exists() {
+        crate::config::Config::load(&config_path)
+            .with_context(|| format!("reading the run's config {}", config_path.display()))
+    } else {
+        Ok(crate::config::Config::default())
+    }
+}
+
 pub fn render_file(
     input: &Path,
     out: &Path,
@@ -321,13 +333,7 @@ pub fn render_file(
     fov_override: Option<f64>,
 ) -> Result<()> {
     let recording = Recording::read_csv(input)?;
-    let config_path = input.parent().unwrap_or(Path::new(".")).join("config.toml");
-    let config = if config_path.exists() {
-        crate::config::Config::load(&config_path)
-            .with_context(|| format!("reading the run's config {}", config_path.display()))?
-    } else {
-        crate::config::Config::default()
-    };
+    let config = recording_config(input)?;
     let fov_deg = fov_override.unwrap_or(config.sensor.fov_deg);
     let name = input
         .file_stem()
@@ -341,7 +347,7 @@ pub fn render_file(
         title: format!(
             "{name}: {} {}, FoV {fov_deg}°, {last:.2} s",
             config.policy.kind.name(),
-            config.eval.scenario.name()
+            config.eval.scenario.label(&config)
         ),
     };
     render_svg(&recording, &opts, out)

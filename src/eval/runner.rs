@@ -10,6 +10,7 @@ use crate::eval::record::Recording;
 use crate::policy::shield::{Shield, Track};
 use crate::policy::{Policy, PolicyInput};
 use crate::sensor::{Lidar, Scan};
+use crate::sim::seeds::{SENSOR_NOISE_STREAM, rng_from};
 use crate::sim::{Outcome, Vec2, World};
 
 pub struct EpisodeRunner {
@@ -19,6 +20,13 @@ pub struct EpisodeRunner {
     intrusion: IntrusionTracker,
     path_length: f64,
     min_gap: f64,
+    /// `eval.discomfort_distance_m` (m) and this episode's discomfort steps.
+    discomfort_distance: f64,
+    discomfort_steps: u32,
+    discomfort_gap_sum: f64,
+    /// The noisy sensor's generator, seeded from the episode seed on its own stream, so the
+    /// crowd of a noisy episode is the standard one's.
+    noise_rng: rand_chacha::ChaCha8Rng,
     /// Set by the colliding step (the world names a human only on a collision, which ends the
     /// episode): the human hit was undetected in the scan the robot acted on.
     collided_unseen: bool,
@@ -29,7 +37,10 @@ pub struct EpisodeRunner {
 }
 
 impl EpisodeRunner {
+    /// An environment of `scenario`: `config` with the scenario applied to the world and the
+    /// sensor ([`Scenario::apply`]).
     pub fn new(config: &Config, scenario: Scenario, record: bool) -> Self {
+        let config = &scenario.apply(config);
         let world = World::new(&config.sim);
         EpisodeRunner {
             lidar: Lidar::new(&config.sensor, scenario, &config.blink),
@@ -37,6 +48,10 @@ impl EpisodeRunner {
             intrusion: IntrusionTracker::new(config.sim.human_count),
             path_length: 0.0,
             min_gap: f64::INFINITY,
+            discomfort_distance: config.eval.discomfort_distance_m,
+            discomfort_steps: 0,
+            discomfort_gap_sum: 0.0,
+            noise_rng: rng_from(0, SENSOR_NOISE_STREAM),
             collided_unseen: false,
             shield: config.shield.enabled.then(|| Shield::new(config)),
             shield_tally: ShieldTally::default(),
@@ -59,12 +74,17 @@ impl EpisodeRunner {
         self.intrusion.reset();
         self.path_length = 0.0;
         self.min_gap = f64::INFINITY;
+        self.discomfort_steps = 0;
+        self.discomfort_gap_sum = 0.0;
         self.collided_unseen = false;
         self.shield_tally = ShieldTally::default();
         if let Some(shield) = &mut self.shield {
             shield.reset();
         }
-        self.lidar.scan(&self.world, &mut self.scan);
+        if self.lidar.is_noisy() {
+            self.noise_rng = rng_from(seed, SENSOR_NOISE_STREAM);
+        }
+        self.scan_world();
         if let Some(r) = &mut self.recording {
             r.clear();
             r.push_state(&self.world, &self.scan);
@@ -107,15 +127,26 @@ impl EpisodeRunner {
         self.intrusion.observe(&self.world.humans);
         self.path_length += report.robot_distance;
         self.min_gap = self.min_gap.min(report.min_gap);
+        // A colliding step (gap < 0) is a collision, not discomfort.
+        if (0.0..self.discomfort_distance).contains(&report.min_gap) {
+            self.discomfort_steps += 1;
+            self.discomfort_gap_sum += report.min_gap;
+        }
         // `self.scan` is still the scan the action was chosen on.
         if let Some(i) = report.collided_with {
             self.collided_unseen = !self.scan.detected.get(i).copied().unwrap_or(false);
         }
-        self.lidar.scan(&self.world, &mut self.scan);
+        self.scan_world();
         if let Some(r) = &mut self.recording {
             r.push_state(&self.world, &self.scan);
         }
         report.outcome
+    }
+
+    /// Scans the world, through the noisy sensor's perturbation when it has one.
+    fn scan_world(&mut self) {
+        self.lidar.scan(&self.world, &mut self.scan);
+        self.lidar.perturb(&mut self.scan, &mut self.noise_rng);
     }
 
     /// Completes the intrusion look-ahead by advancing the crowd alone, and returns the
@@ -145,6 +176,8 @@ impl EpisodeRunner {
             intrusion_steps: self.intrusion.intrusion_steps,
             intrusion_min_dist_sum: self.intrusion.min_dist_sum,
             min_gap: self.min_gap,
+            discomfort_steps: self.discomfort_steps,
+            discomfort_gap_sum: self.discomfort_gap_sum,
             collided_unseen: self.collided_unseen,
             shield: self.shield.as_ref().map(|_| self.shield_tally),
         }
@@ -289,6 +322,56 @@ mod tests {
         let mut away = runner_with_human_at(std::f64::consts::PI);
         assert_eq!(away.step(Vec2::new(1.0, 0.0)), None);
         assert!(!away.collided_unseen);
+    }
+
+    #[test]
+    fn discomfort_counts_the_steps_closer_than_the_distance_and_their_gaps() {
+        // Human 0 stands 0.7 m ahead: a gap of 0.1 m (radii 0.3 + 0.3).
+        let mut r = runner_with_human_at(0.0);
+        assert_eq!(r.step(Vec2::ZERO), None); // stays at 0.1 m
+        assert_eq!(r.step(Vec2::new(-1.0, 0.0)), None); // 0.1 m at the step's start
+        assert_eq!(r.step(Vec2::new(-1.0, 0.0)), None); // 0.35 m and more
+        let steps = (r.discomfort_steps, r.discomfort_gap_sum);
+        assert_eq!(steps.0, 2);
+        assert!((steps.1 - 0.2).abs() < 1e-12, "{steps:?}");
+        // A collision step is not discomfort.
+        let mut hit = runner_with_human_at(0.0);
+        assert_eq!(hit.step(Vec2::new(1.0, 0.0)), Some(Outcome::Collision));
+        assert_eq!(hit.discomfort_steps, 0);
+    }
+
+    #[test]
+    fn noisy_episodes_keep_the_standard_crowd_and_perturb_only_the_scans() {
+        let config = Config::default();
+        let mut standard = EpisodeRunner::new(&config, Scenario::Standard, false);
+        let mut noisy = EpisodeRunner::new(&config, Scenario::Noisy, false);
+        let (mut differing, mut missed) = (0, 0);
+        for r in [&mut standard, &mut noisy] {
+            r.reset(11);
+        }
+        for k in 0..40 {
+            let action = Vec2::from_angle(0.1 * f64::from(k)) * 0.5;
+            for r in [&mut standard, &mut noisy] {
+                r.step(action);
+            }
+            assert!(standard.world.humans == noisy.world.humans, "step {k}");
+            let (a, b) = (&standard.scan, &noisy.scan);
+            missed += a.humans.len() - b.humans.len();
+            differing += b
+                .humans
+                .iter()
+                .filter(|h| h.position != standard.world.humans[h.id].position)
+                .count();
+        }
+        assert!(
+            differing > 0 && missed > 0,
+            "{differing} noisy, {missed} missed"
+        );
+        // The same episode again draws the same noise.
+        let mut again = EpisodeRunner::new(&config, Scenario::Noisy, false);
+        again.reset(11);
+        noisy.reset(11);
+        assert_eq!(again.scan, noisy.scan);
     }
 
     #[test]

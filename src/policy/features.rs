@@ -74,7 +74,12 @@ impl FeatureBatch {
     /// Observations of `envs` environments; with `beliefs`, one belief slot per human slot.
     pub fn new(envs: usize, human_count: usize, beliefs: bool) -> Self {
         let humans = slots(human_count);
-        let b = if beliefs { humans } else { 0 };
+        FeatureBatch::shaped(envs, humans, if beliefs { humans } else { 0 })
+    }
+
+    /// Observations of `envs` environments with `humans` human slots and `b` belief slots
+    /// (fewer than `humans` for a network trained on a smaller crowd than it now meets).
+    pub fn shaped(envs: usize, humans: usize, b: usize) -> Self {
         FeatureBatch {
             envs,
             humans,
@@ -92,7 +97,7 @@ impl FeatureBatch {
 
     /// Observations of `envs` environments shaped like these.
     pub fn like(&self, envs: usize) -> Self {
-        FeatureBatch::new(envs, self.humans, self.beliefs > 0)
+        FeatureBatch::shaped(envs, self.humans, self.beliefs)
     }
 
     /// Copies environment `src_env` of `other` into environment `env` of `self`.
@@ -155,6 +160,10 @@ pub struct BuilderState {
 /// predictor call. Allocates nothing per step after construction.
 pub struct ObservationBuilder {
     humans: usize,
+    /// The network's slots: at most this many detected humans (the nearest) and beliefs fill
+    /// an observation; `humans` unless the world holds more humans than the network was
+    /// trained for.
+    slot_limit: usize,
     histories: Vec<History>,
     predictor: Option<Box<dyn Predictor>>,
     observed: ObservationWindows,
@@ -172,6 +181,7 @@ impl ObservationBuilder {
         let humans = slots(human_count);
         ObservationBuilder {
             humans,
+            slot_limit: humans,
             histories: (0..envs).map(|_| History::new(humans)).collect(),
             predictor,
             observed: ObservationWindows::new(envs, humans),
@@ -201,9 +211,22 @@ impl ObservationBuilder {
         self
     }
 
+    /// Fills at most `slots` human and belief slots of each observation, with the nearest
+    /// (a network with `slots` slots in a larger crowd). Histories, predictions and beliefs
+    /// still cover every human.
+    pub fn with_slot_limit(mut self, slots: usize) -> Self {
+        self.slot_limit = slots.clamp(1, self.humans);
+        self
+    }
+
     /// Empty observations of `envs` environments in this builder's shape.
     pub fn observations(&self, envs: usize) -> FeatureBatch {
-        FeatureBatch::new(envs, self.humans, self.beliefs.is_some())
+        let beliefs = if self.beliefs.is_some() {
+            self.slot_limit
+        } else {
+            0
+        };
+        FeatureBatch::shaped(envs, self.humans, beliefs)
     }
 
     /// The beliefs of environment `env` now (none without belief tracking).
@@ -386,6 +409,7 @@ impl ObservationBuilder {
             out.id_seen[k] = 1.0;
         }
         self.order.sort_by(|a, b| a.0.total_cmp(&b.0));
+        self.order.truncate(self.slot_limit);
         for (slot, &(_, i)) in self.order.iter().enumerate() {
             let s = &obs.scan.humans[i];
             let row = &mut human[slot * HUMAN_FEATURES..(slot + 1) * HUMAN_FEATURES];
@@ -486,6 +510,23 @@ pub fn builder_for(config: &crate::config::Config, envs: usize) -> Result<Observ
     })
 }
 
+/// [`builder_for`] for episodes with `world_humans` humans, for `config`'s network: the
+/// builder follows every human, and the network's `config.sim.human_count` slots hold the
+/// nearest detected ones and the nearest beliefs.
+pub fn builder_for_crowd(
+    config: &crate::config::Config,
+    envs: usize,
+    world_humans: usize,
+) -> Result<ObservationBuilder> {
+    let network_slots = slots(config.sim.human_count);
+    if world_humans <= network_slots {
+        return builder_for(config, envs);
+    }
+    let mut wide = config.clone();
+    wide.sim.human_count = world_humans;
+    Ok(builder_for(&wide, envs)?.with_slot_limit(network_slots))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -546,6 +587,28 @@ mod tests {
         assert_eq!(out.id_seen, vec![1.0, 0.0, 1.0]);
         assert_eq!(out.id_seen_before, vec![1.0, 0.0, 1.0]);
         assert_eq!(&out.id_position[4..6], &[1.5, 0.0]);
+    }
+
+    #[test]
+    fn a_slot_limit_keeps_the_nearest_detected_humans() {
+        let mut b = ObservationBuilder::new(1, 4, None).with_slot_limit(2);
+        // Ids 3 and 1 are the nearest of four (robot at (1, 1)).
+        let s = scan(&[(0, 4.0, 0.0), (1, 2.0, 0.0), (2, 3.0, 0.0), (3, 1.0, 0.0)]);
+        b.reset_env(0, &s, &robot());
+        let mut out = b.observations(1);
+        assert_eq!((out.humans, out.beliefs), (4, 0));
+        let obs = PolicyInput {
+            time_s: 0.0,
+            dt: 0.25,
+            robot: robot(),
+            scan: &s,
+        };
+        b.write(0, &obs, &mut out);
+        assert_eq!(out.mask, vec![1.0, 1.0, 0.0, 0.0]);
+        let x = |slot: usize| out.human[slot * HUMAN_FEATURES] + robot().position.x as f32;
+        assert_eq!((x(0), x(1)), (1.0, 2.0));
+        // The id-indexed inputs still follow every human.
+        assert_eq!(out.id_seen, vec![1.0; 4]);
     }
 
     #[test]

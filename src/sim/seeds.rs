@@ -42,6 +42,11 @@ pub fn episode_seed(purpose: SeedPurpose, base: u64, index: u64) -> u64 {
     mix64(mix64(purpose.tag() ^ mix64(base)) ^ index)
 }
 
+/// Stream of an episode's sensor-noise generator (the noisy scenario): above the world's
+/// streams (0 for the scenario, 1 + slot for each human, at most 1,000 humans), so noise draws
+/// leave the crowd of the episode unchanged.
+pub const SENSOR_NOISE_STREAM: u64 = 1 << 40;
+
 /// A portable, seedable generator (ChaCha8: same output on every platform and version).
 pub fn rng_from(seed: u64, stream: u64) -> ChaCha8Rng {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);

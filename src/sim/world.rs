@@ -2,7 +2,7 @@
 //!
 //! Order of one step, from the state at time t:
 //! 1. every human's new velocity is solved by ORCA from the frozen snapshot at t (humans see
-//!    each other, never the robot);
+//!    each other, and the robot only when `sim.human_robot_share` > 0: the reactive scenario);
 //! 2. the robot's action is rescaled to at most `robot_v_max`;
 //! 3. collision (any robot–human gap < 0) and success (robot centre strictly within its radius
 //!    of the goal) are checked along the whole step, from the two linear motions; when both
@@ -131,9 +131,9 @@ impl World {
             scenario_rng: rng_from(0, 0),
             human_rngs: (0..n).map(|i| rng_from(0, i as u64 + 1)).collect(),
             crowd_size: n,
-            orca_agents: Vec::with_capacity(n),
+            orca_agents: Vec::with_capacity(n + 1),
             new_velocities: vec![Vec2::ZERO; n],
-            orca_ws: OrcaWorkspace::with_capacity(n),
+            orca_ws: OrcaWorkspace::with_capacity(n + 1),
         };
         world.reset(0);
         world
@@ -280,21 +280,51 @@ impl World {
     /// Solves ORCA for every human from the current snapshot into `new_velocities`.
     fn solve_human_velocities(&mut self) {
         let pad = self.cfg.human_orca.radius_padding;
+        let cruise = self.cfg.humans_cruise_at_v_pref;
         self.orca_agents.clear();
         self.orca_agents
             .extend(self.humans.iter().map(|h| OrcaAgent {
                 position: h.position,
                 velocity: h.velocity,
-                pref_velocity: human_pref_velocity(h),
+                pref_velocity: if cruise {
+                    human_pref_velocity(h) * h.v_pref
+                } else {
+                    human_pref_velocity(h)
+                },
                 radius: h.radius + pad,
                 max_speed: h.v_pref,
             }));
-        orca::step_velocities(
-            &self.orca_agents,
-            &self.orca_params,
-            &mut self.orca_ws,
-            &mut self.new_velocities[..self.humans.len()],
-        );
+        let n = self.humans.len();
+        let share = self.cfg.human_robot_share;
+        if share <= 0.0 {
+            orca::step_velocities(
+                &self.orca_agents,
+                &self.orca_params,
+                &mut self.orca_ws,
+                &mut self.new_velocities[..n],
+            );
+            return;
+        }
+        // Humans that see the robot: it is one more ORCA neighbour (last in the list), moving
+        // with the velocity it executed last step, toward which they take `share` of the
+        // avoidance (½ toward each other, as before).
+        self.orca_agents.push(OrcaAgent {
+            position: self.robot.position,
+            velocity: self.robot.velocity,
+            pref_velocity: self.robot.velocity,
+            radius: self.robot.radius + pad,
+            max_speed: self.robot.v_max,
+        });
+        for i in 0..n {
+            self.new_velocities[i] = orca::new_velocity_sharing(
+                &self.orca_agents[i],
+                &self.orca_agents,
+                Some(i),
+                &self.orca_params,
+                &mut self.orca_ws,
+                |j| if j == n { share } else { 0.5 },
+            );
+        }
     }
 
     /// Moves every human with its solved velocity and advances the clock, then applies goal
@@ -393,8 +423,9 @@ impl World {
         }
     }
 
-    /// Advances only the crowd by one step, the robot frozen where it is. Humans never react to
-    /// the robot, so this continues their true future after the episode has ended (used for
+    /// Advances only the crowd by one step, the robot frozen where it is. Standard humans never
+    /// react to the robot, so this continues their true future after the episode has ended
+    /// (reactive ones see a robot that stands still there) (used for
     /// the intrusion metric's look-ahead).
     pub fn step_crowd_only(&mut self) {
         self.solve_human_velocities();
@@ -816,6 +847,54 @@ mod tests {
             b.step_crowd_only();
         }
         assert!(a.humans == b.humans, "crowd motion depended on the robot");
+    }
+
+    #[test]
+    fn reactive_humans_give_way_to_a_robot_in_their_path() {
+        // A human walking at 1 m/s along x toward a robot standing 4 m ahead, on its line.
+        let walker = || {
+            let mut h = standing_human(Vec2::new(-4.0, 0.0));
+            h.goal = Vec2::new(8.0, 0.0);
+            h
+        };
+        let run = |share: f64| {
+            let mut w = scripted(walker(), Vec2::ZERO, Vec2::new(0.0, 30.0));
+            w.cfg.human_robot_share = share;
+            let mut closest = f64::INFINITY;
+            // Contact after 3.4 s (13.6 steps) for a human that ignores the robot.
+            for _ in 0..24 {
+                let report = w.step(Vec2::ZERO);
+                closest = closest.min(report.min_gap);
+                if report.outcome.is_some() {
+                    break;
+                }
+            }
+            (closest, w.outcome())
+        };
+        let (ignoring, outcome) = run(0.0);
+        assert!(ignoring < 0.0 && outcome == Some(Outcome::Collision));
+        for share in [0.5, 1.0] {
+            let (gap, outcome) = run(share);
+            assert!(
+                gap > 0.0 && outcome.is_none(),
+                "share {share}: gap {gap}, {outcome:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn humans_cruise_at_their_preferred_speed_only_when_asked() {
+        let mut fast = standing_human(Vec2::new(-4.0, 3.0));
+        fast.goal = Vec2::new(8.0, 3.0);
+        fast.v_pref = 2.0;
+        let speed = |cruise: bool| {
+            let mut w = scripted(fast, Vec2::new(0.0, -3.0), Vec2::new(0.0, -30.0));
+            w.cfg.humans_cruise_at_v_pref = cruise;
+            w.step(Vec2::ZERO);
+            w.humans[0].velocity.norm()
+        };
+        assert!((speed(false) - 1.0).abs() < 1e-9, "unit preferred velocity");
+        assert!((speed(true) - 2.0).abs() < 1e-9, "cruising at v_pref");
     }
 
     #[test]

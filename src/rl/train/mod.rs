@@ -121,6 +121,14 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
         "shield.enabled = true: training with the safety shield in the loop is not built; \
          train without it and evaluate with `bnbrl eval --shield`"
     );
+    anyhow::ensure!(
+        config.sensor.position_noise_m == 0.0 && config.sensor.miss_probability == 0.0,
+        "sensor.position_noise_m = {} and sensor.miss_probability = {}: sensor noise is an \
+         evaluation scenario (`bnbrl eval --scenario noisy`); training environments report \
+         true detections, so set both to 0",
+        config.sensor.position_noise_m,
+        config.sensor.miss_probability
+    );
     let dir = &config.train.out_dir;
     let paths = RunPaths::new(dir);
     // The checkpoint's state, read once: it says which stage to continue, and that stage

@@ -1,0 +1,145 @@
+//! The animated SVG in a real browser: headless Chromium (`/usr/bin/chromium`, or the path in
+//! `BNBRL_CHROMIUM`). Screenshots of the animation taken at two times are pixel for pixel the
+//! stills (`render --animate --frame K`) of the steps the recording holds at those times, and
+//! differ from each other. Where no browser is installed the test prints that it skipped and
+//! passes: CI runs it only on a machine with Chromium (Debian package `chromium`).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn bnbrl(args: &[&str]) {
+    let out = Command::new(env!("CARGO_BIN_EXE_bnbrl"))
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "bnbrl {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+fn chromium() -> Option<PathBuf> {
+    let path = std::env::var_os("BNBRL_CHROMIUM")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from("/usr/bin/chromium"));
+    path.exists().then_some(path)
+}
+
+/// A PNG of `svg` after `at_ms` of (virtual) time, at the SVG's own pixel size.
+fn screenshot(browser: &Path, svg: &Path, size: (u32, u32), at_ms: u64, work: &Path) -> Vec<u8> {
+    let name = format!("{}_{at_ms}", svg.file_stem().unwrap().to_string_lossy());
+    let png = work.join(format!("{name}.png"));
+    let profile = work.join(format!("profile_{name}"));
+    let out = Command::new(browser)
+        .args([
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--disable-quic",
+            "--no-first-run",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
+            "--hide-scrollbars",
+            "--run-all-compositor-stages-before-draw",
+        ])
+        .arg(format!("--user-data-dir={}", profile.display()))
+        .arg(format!("--window-size={},{}", size.0, size.1))
+        .arg(format!("--virtual-time-budget={at_ms}"))
+        .arg(format!("--screenshot={}", png.display()))
+        .arg(format!("file://{}", svg.display()))
+        .output()
+        .unwrap();
+    assert!(
+        png.exists(),
+        "chromium wrote no screenshot: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    std::fs::read(&png).unwrap()
+}
+
+/// The `width` and `height` attributes of the SVG's root element (px).
+fn svg_size(svg: &str) -> (u32, u32) {
+    let attr = |name: &str| -> u32 {
+        let start = svg.find(&format!(" {name}=\"")).unwrap() + name.len() + 3;
+        svg[start..].split('"').next().unwrap().parse().unwrap()
+    };
+    (attr("width"), attr("height"))
+}
+
+#[test]
+fn the_animation_shows_each_recorded_step_at_its_time_in_chromium() {
+    let Some(browser) = chromium() else {
+        eprintln!(
+            "SKIPPED: no Chromium at /usr/bin/chromium (apt-get install chromium, or set \
+             BNBRL_CHROMIUM); the animated SVG was not checked in a browser"
+        );
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let work = dir.path().canonicalize().unwrap();
+    let rec = work.join("rec");
+    bnbrl(&[
+        "eval",
+        "--policy",
+        "orca",
+        "--episodes",
+        "1",
+        "--quiet",
+        "--record",
+        rec.to_str().unwrap(),
+    ]);
+    let episode = rec.join("episode_0000.csv");
+    let robot_states = std::fs::read_to_string(&episode)
+        .unwrap()
+        .lines()
+        .filter(|l| l.contains(",robot,"))
+        .count();
+    assert!(robot_states > 9, "a short episode: {robot_states} states");
+    let animated = work.join("animated.svg");
+    bnbrl(&[
+        "render",
+        "--animate",
+        episode.to_str().unwrap(),
+        "--out",
+        animated.to_str().unwrap(),
+    ]);
+    let size = svg_size(&std::fs::read_to_string(&animated).unwrap());
+    let still = |step: u64| {
+        let path = work.join(format!("still_{step}.svg"));
+        bnbrl(&[
+            "render",
+            "--animate",
+            episode.to_str().unwrap(),
+            "--frame",
+            &step.to_string(),
+            "--out",
+            path.to_str().unwrap(),
+        ]);
+        screenshot(&browser, &path, size, 100, &work)
+    };
+    // Headless Chromium's virtual clock lands within about one step of the time asked for
+    // (seen: 2,300 ms showing step 10 and 2,375 ms step 9), so each screenshot must be exactly
+    // the still of its step or of a neighbour, and the two must show different steps in order.
+    let dt_ms = 250;
+    let mut shown_steps = Vec::new();
+    for step in [2u64, 9] {
+        let at_ms = step * dt_ms + dt_ms / 2;
+        let shown = screenshot(&browser, &animated, size, at_ms, &work);
+        let matching: Vec<u64> = (step - 1..=step + 1)
+            .filter(|&k| still(k) == shown)
+            .collect();
+        assert!(
+            matching.len() == 1,
+            "at {at_ms} ms the animation is not the still of step {step} or a neighbour \
+             (matches: {matching:?})"
+        );
+        shown_steps.push(matching[0]);
+    }
+    assert!(
+        shown_steps[0] < shown_steps[1],
+        "steps shown: {shown_steps:?}"
+    );
+    assert!(still(2) != still(9), "steps 2 and 9 look the same");
+}
