@@ -31,6 +31,7 @@ fn screenshot(browser: &Path, svg: &Path, size: (u32, u32), at_ms: u64, work: &P
     let name = format!("{}_{at_ms}", svg.file_stem().unwrap().to_string_lossy());
     let png = work.join(format!("{name}.png"));
     let profile = work.join(format!("profile_{name}"));
+    let _ = std::fs::remove_file(&png);
     let out = Command::new(browser)
         .args([
             "--headless",
@@ -122,14 +123,26 @@ fn the_animation_shows_each_recorded_step_at_its_time_in_chromium() {
     // Headless Chromium's virtual clock lands within about one step of the time asked for
     // (seen: 2,300 ms showing step 10 and 2,375 ms step 9), so each screenshot must be exactly
     // the still of its step or of a neighbour, and the two must show different steps in order.
+    // A browser's first screenshot on a fresh machine can be painted before its fonts are
+    // ready (seen once in CI): one warm-up screenshot first, and up to three tries each.
     let dt_ms = 250;
+    let _ = still(0);
     let mut shown_steps = Vec::new();
     for step in [2u64, 9] {
         let at_ms = step * dt_ms + dt_ms / 2;
-        let shown = screenshot(&browser, &animated, size, at_ms, &work);
-        let matching: Vec<u64> = (step - 1..=step + 1)
-            .filter(|&k| still(k) == shown)
-            .collect();
+        let stills: Vec<(u64, Vec<u8>)> = (step - 1..=step + 1).map(|k| (k, still(k))).collect();
+        let mut matching = Vec::new();
+        for _ in 0..3 {
+            let shown = screenshot(&browser, &animated, size, at_ms, &work);
+            matching = stills
+                .iter()
+                .filter(|(_, png)| *png == shown)
+                .map(|(k, _)| *k)
+                .collect();
+            if !matching.is_empty() {
+                break;
+            }
+        }
         assert!(
             matching.len() == 1,
             "at {at_ms} ms the animation is not the still of step {step} or a neighbour \

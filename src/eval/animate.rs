@@ -67,6 +67,20 @@ impl Timeline {
         );
     }
 
+    /// Animates `cx` and `cy` through the rows' positions.
+    fn animate_position(&self, out: &mut String, rows: &[&RecordRow]) {
+        self.animate(
+            out,
+            "cx",
+            &rows.iter().map(|r| num(r.x)).collect::<Vec<_>>(),
+        );
+        self.animate(
+            out,
+            "cy",
+            &rows.iter().map(|r| num(r.y)).collect::<Vec<_>>(),
+        );
+    }
+
     fn animate_transform(&self, out: &mut String, kind: &str, values: &[String]) {
         let _ = write!(
             out,
@@ -232,16 +246,7 @@ pub fn animate_svg(recording: &Recording, opts: &AnimateOptions) -> Result<Strin
             num(first.y),
             num(first.radius)
         );
-        tl.animate(
-            &mut svg,
-            "cx",
-            &filled.iter().map(|r| num(r.x)).collect::<Vec<_>>(),
-        );
-        tl.animate(
-            &mut svg,
-            "cy",
-            &filled.iter().map(|r| num(r.y)).collect::<Vec<_>>(),
-        );
+        tl.animate_position(&mut svg, &filled);
         if filled.iter().any(|r| r.radius != first.radius) {
             tl.animate(
                 &mut svg,
@@ -293,16 +298,7 @@ pub fn animate_svg(recording: &Recording, opts: &AnimateOptions) -> Result<Strin
             num(filled[0].x),
             num(filled[0].y)
         );
-        tl.animate(
-            &mut svg,
-            "cx",
-            &filled.iter().map(|r| num(r.x)).collect::<Vec<_>>(),
-        );
-        tl.animate(
-            &mut svg,
-            "cy",
-            &filled.iter().map(|r| num(r.y)).collect::<Vec<_>>(),
-        );
+        tl.animate_position(&mut svg, &filled);
         tl.animate(&mut svg, "opacity", &opacity);
         svg.push_str("</circle>");
         // The predicted track from the believed position, k = 1 … K.
@@ -347,16 +343,7 @@ pub fn animate_svg(recording: &Recording, opts: &AnimateOptions) -> Result<Strin
         num(r0.y),
         num(r0.radius)
     );
-    tl.animate(
-        &mut svg,
-        "cx",
-        &robot.iter().map(|r| num(r.x)).collect::<Vec<_>>(),
-    );
-    tl.animate(
-        &mut svg,
-        "cy",
-        &robot.iter().map(|r| num(r.y)).collect::<Vec<_>>(),
-    );
+    tl.animate_position(&mut svg, &robot);
     if robot.iter().any(|r| r.shielded == Some(true)) {
         let stroke: Vec<String> = robot
             .iter()

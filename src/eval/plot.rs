@@ -8,6 +8,7 @@ use std::path::Path;
 
 use anyhow::{Context, Result};
 use plotters::coord::Shift;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
 use super::metrics::EvalRow;
@@ -229,6 +230,41 @@ fn draw_panel(
     Ok(())
 }
 
+/// The chart of the bar figures: one category per label on x (labelled at its middle, spanning
+/// [i, i + 1)), SR 0–100 % on y, its mesh drawn.
+pub(super) fn sr_by_category<'a, 'b>(
+    root: &'a DrawingArea<SVGBackend<'b>, Shift>,
+    caption: String,
+    labels: Vec<String>,
+) -> Result<
+    ChartContext<'a, SVGBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+    DrawingAreaErrorKind<std::io::Error>,
+> {
+    let mut chart = ChartBuilder::on(root)
+        .caption(caption, ("sans-serif", 17))
+        .margin(14)
+        .x_label_area_size(40)
+        .y_label_area_size(50)
+        .build_cartesian_2d(0.0..labels.len() as f64, 0.0..100.0)?;
+    let count = labels.len();
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .light_line_style(WHITE.mix(0.0))
+        .x_labels(count * 2 + 1)
+        .x_label_formatter(&move |x| {
+            let i = x.floor() as usize;
+            if (x - x.floor() - 0.5).abs() < 0.26 && i < labels.len() {
+                labels[i].clone()
+            } else {
+                String::new()
+            }
+        })
+        .y_desc("SR (%)")
+        .draw()?;
+    Ok(chart)
+}
+
 /// Draws the blink comparison of `rows` (blink rows with their Δ against standard) into `out`:
 /// per policy, SR without blink, SR with blink, and the paper's blink SR.
 pub fn plot_blink(rows: &[EvalRow], out: &Path) -> Result<()> {
@@ -246,37 +282,15 @@ pub fn plot_blink(rows: &[EvalRow], out: &Path) -> Result<()> {
         let root = SVGBackend::with_string(&mut svg, (1000, 560)).into_drawing_area();
         let err = |e: DrawingAreaErrorKind<std::io::Error>| anyhow::anyhow!("drawing: {e}");
         root.fill(&WHITE).map_err(err)?;
-        let n = policies.len() as f64;
         let fov = blink[0].fov_deg;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(
-                format!(
-                    "Blink scenario at FoV {fov}°: SR without / with blink, and the paper's blink SR"
-                ),
-                ("sans-serif", 17),
-            )
-            .margin(14)
-            .x_label_area_size(40)
-            .y_label_area_size(50)
-            .build_cartesian_2d(0.0..n, 0.0..100.0)
-            .map_err(err)?;
-        let names = policies.clone();
-        chart
-            .configure_mesh()
-            .disable_x_mesh()
-            .light_line_style(WHITE.mix(0.0))
-            .x_labels(policies.len() * 2 + 1)
-            .x_label_formatter(&move |x| {
-                let i = x.floor() as usize;
-                if (x - x.floor() - 0.5).abs() < 0.26 && i < names.len() {
-                    names[i].clone()
-                } else {
-                    String::new()
-                }
-            })
-            .y_desc("SR (%)")
-            .draw()
-            .map_err(err)?;
+        let mut chart = sr_by_category(
+            &root,
+            format!(
+                "Blink scenario at FoV {fov}°: SR without / with blink, and the paper's blink SR"
+            ),
+            policies.clone(),
+        )
+        .map_err(err)?;
         let without = RGBColor(120, 150, 200);
         let with = RGBColor(30, 60, 160);
         let red = RGBColor(200, 30, 60);

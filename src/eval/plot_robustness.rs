@@ -7,7 +7,7 @@ use anyhow::Result;
 use plotters::prelude::*;
 
 use super::metrics::EvalRow;
-use super::plot::{colour, interval_bar, policy_order};
+use super::plot::{colour, interval_bar, policy_order, sr_by_category};
 
 /// Draws `rows` (one per policy and scenario, e.g. `results/robustness.csv`) into `out`.
 pub fn plot_robustness(rows: &[EvalRow], out: &Path) -> Result<()> {
@@ -28,33 +28,12 @@ pub fn plot_robustness(rows: &[EvalRow], out: &Path) -> Result<()> {
         let err = |e: DrawingAreaErrorKind<std::io::Error>| anyhow::anyhow!("drawing: {e}");
         root.fill(&WHITE).map_err(err)?;
         let fov = rows[0].fov_deg;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(
-                format!("Stress scenarios at FoV {fov}°: SR and its 95 % interval"),
-                ("sans-serif", 17),
-            )
-            .margin(14)
-            .x_label_area_size(40)
-            .y_label_area_size(50)
-            .build_cartesian_2d(0.0..scenarios.len() as f64, 0.0..100.0)
-            .map_err(err)?;
-        let names = scenarios.clone();
-        chart
-            .configure_mesh()
-            .disable_x_mesh()
-            .light_line_style(WHITE.mix(0.0))
-            .x_labels(scenarios.len() * 2 + 1)
-            .x_label_formatter(&move |x| {
-                let i = x.floor() as usize;
-                if (x - x.floor() - 0.5).abs() < 0.26 && i < names.len() {
-                    names[i].clone()
-                } else {
-                    String::new()
-                }
-            })
-            .y_desc("SR (%)")
-            .draw()
-            .map_err(err)?;
+        let mut chart = sr_by_category(
+            &root,
+            format!("Stress scenarios at FoV {fov}°: SR and its 95 % interval"),
+            scenarios.clone(),
+        )
+        .map_err(err)?;
         let width = 0.8 / policies.len() as f64;
         for (k, p) in policies.iter().enumerate() {
             let c = colour(k + 1);
