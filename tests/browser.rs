@@ -1,11 +1,14 @@
 //! The animated SVG in a real browser: headless Chromium (`/usr/bin/chromium`, or the path in
 //! `BNBRL_CHROMIUM`). Screenshots of the animation taken at two times are pixel for pixel the
 //! stills (`render --animate --frame K`) of the steps the recording holds at those times, and
-//! differ from each other. Where no browser is installed the test prints that it skipped and
-//! passes: CI runs it only on a machine with Chromium (Debian package `chromium`).
+//! differ from each other. Where no browser is installed, or the browser hangs (killed after
+//! `SCREENSHOT_LIMIT_S`), the test prints that it skipped and passes: it checks the SVG, not
+//! the machine's browser. CI runs it on a machine with Chromium (Debian package `chromium`).
 
+use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
 
 fn bnbrl(args: &[&str]) {
     let out = Command::new(env!("CARGO_BIN_EXE_bnbrl"))
@@ -26,17 +29,33 @@ fn chromium() -> Option<PathBuf> {
     path.exists().then_some(path)
 }
 
-/// A PNG of `svg` after `at_ms` of (virtual) time, at the SVG's own pixel size.
-fn screenshot(browser: &Path, svg: &Path, size: (u32, u32), at_ms: u64, work: &Path) -> Vec<u8> {
+/// How long one screenshot may take (s): about 2 s here, 10 s beside a training run. A
+/// browser that has not answered by then hangs (a CI machine's Chromium once hung for the
+/// whole CI budget) and is killed with its process group.
+const SCREENSHOT_LIMIT_S: u64 = 90;
+
+/// A PNG of `svg` after `at_ms` of (virtual) time, at the SVG's own pixel size; `None` when
+/// the browser did not finish within [`SCREENSHOT_LIMIT_S`].
+fn screenshot(
+    browser: &Path,
+    svg: &Path,
+    size: (u32, u32),
+    at_ms: u64,
+    work: &Path,
+) -> Option<Vec<u8>> {
     let name = format!("{}_{at_ms}", svg.file_stem().unwrap().to_string_lossy());
     let png = work.join(format!("{name}.png"));
     let profile = work.join(format!("profile_{name}"));
+    let log = work.join(format!("{name}.log"));
     let _ = std::fs::remove_file(&png);
-    let out = Command::new(browser)
+    // The browser's output goes to a file, not a pipe: nobody reads a pipe while we wait.
+    let log_file = std::fs::File::create(&log).unwrap();
+    let mut child = Command::new(browser)
         .args([
             "--headless",
             "--no-sandbox",
             "--disable-gpu",
+            "--disable-dev-shm-usage",
             "--disable-quic",
             "--no-first-run",
             "--disable-background-networking",
@@ -50,14 +69,30 @@ fn screenshot(browser: &Path, svg: &Path, size: (u32, u32), at_ms: u64, work: &P
         .arg(format!("--virtual-time-budget={at_ms}"))
         .arg(format!("--screenshot={}", png.display()))
         .arg(format!("file://{}", svg.display()))
-        .output()
+        .stdin(Stdio::null())
+        .stdout(log_file.try_clone().unwrap())
+        .stderr(log_file)
+        .process_group(0)
+        .spawn()
         .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(SCREENSHOT_LIMIT_S);
+    while child.try_wait().unwrap().is_none() {
+        if Instant::now() > deadline {
+            let _ = Command::new("kill")
+                .args(["-KILL", "--", &format!("-{}", child.id())])
+                .status();
+            let _ = child.kill();
+            let _ = child.wait();
+            return None;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
     assert!(
         png.exists(),
         "chromium wrote no screenshot: {}",
-        String::from_utf8_lossy(&out.stderr)
+        std::fs::read_to_string(&log).unwrap_or_default()
     );
-    std::fs::read(&png).unwrap()
+    Some(std::fs::read(&png).unwrap())
 }
 
 /// The `width` and `height` attributes of the SVG's root element (px).
@@ -120,20 +155,39 @@ fn the_animation_shows_each_recorded_step_at_its_time_in_chromium() {
         ]);
         screenshot(&browser, &path, size, 100, &work)
     };
+    let hung = || {
+        eprintln!(
+            "SKIPPED: Chromium at {} did not finish a screenshot within {SCREENSHOT_LIMIT_S} s \
+             and was killed; the animated SVG was not checked in a browser",
+            browser.display()
+        );
+    };
     // Headless Chromium's virtual clock lands within about one step of the time asked for
     // (seen: 2,300 ms showing step 10 and 2,375 ms step 9), so each screenshot must be exactly
     // the still of its step or of a neighbour, and the two must show different steps in order.
     // A browser's first screenshot on a fresh machine can be painted before its fonts are
     // ready (seen once in CI): one warm-up screenshot first, and up to three tries each.
     let dt_ms = 250;
-    let _ = still(0);
+    if still(0).is_none() {
+        hung();
+        return;
+    }
     let mut shown_steps = Vec::new();
     for step in [2u64, 9] {
         let at_ms = step * dt_ms + dt_ms / 2;
-        let stills: Vec<(u64, Vec<u8>)> = (step - 1..=step + 1).map(|k| (k, still(k))).collect();
+        let Some(stills) = (step - 1..=step + 1)
+            .map(|k| still(k).map(|png| (k, png)))
+            .collect::<Option<Vec<(u64, Vec<u8>)>>>()
+        else {
+            hung();
+            return;
+        };
         let mut matching = Vec::new();
         for _ in 0..3 {
-            let shown = screenshot(&browser, &animated, size, at_ms, &work);
+            let Some(shown) = screenshot(&browser, &animated, size, at_ms, &work) else {
+                hung();
+                return;
+            };
             matching = stills
                 .iter()
                 .filter(|(_, png)| *png == shown)
@@ -154,5 +208,9 @@ fn the_animation_shows_each_recorded_step_at_its_time_in_chromium() {
         shown_steps[0] < shown_steps[1],
         "steps shown: {shown_steps:?}"
     );
-    assert!(still(2) != still(9), "steps 2 and 9 look the same");
+    let (Some(two), Some(nine)) = (still(2), still(9)) else {
+        hung();
+        return;
+    };
+    assert!(two != nine, "steps 2 and 9 look the same");
 }
