@@ -7,6 +7,8 @@
 #     --seeds FIRST-LAST  pool test seeds (e.g. 0-4 for 2,500 episodes; default: seed 0 only)
 #     --policies "..."    default: orca gst_hh_attn bnbrl_plus
 #     --shield            also every policy behind the safety shield (rows KIND+shield)
+#     --shield-policies "..."  only these policies also behind the shield (e.g. bnbrl_plus:
+#                         the table's four rows ORCA, GST+HH Attn, BNBRL+, BNBRL+ with shield)
 #     --levels all        besides the default levels (crowd30, fast2x, reactive, noisy0.1m20pct,
 #                         occlusion) also crowd5, crowd10, fast1.5x and noisy0.05m5pct
 #     --jobs N            evaluations run in parallel (default: number of cores)
@@ -26,6 +28,7 @@ episodes=500
 seeds=""
 policies="orca gst_hh_attn bnbrl_plus"
 shield=0
+shield_policies=""
 levels=default
 jobs=$(nproc 2>/dev/null || echo 2)
 out=results/robustness.csv
@@ -38,6 +41,7 @@ while [ $# -gt 0 ]; do
       seeds="$2"; shift 2 ;;
     --policies) policies="$2"; shift 2 ;;
     --shield) shield=1; shift ;;
+    --shield-policies) shield=1; shield_policies="$2"; shift 2 ;;
     --levels)
       [[ "$2" = default || "$2" = all ]] || { echo "--levels $2: expected default or all" >&2; exit 2; }
       levels="$2"; shift 2 ;;
@@ -66,8 +70,13 @@ extra_levels=(
   "noisy0.05m5pct|--scenario noisy --set noisy.position_sigma_m=0.05 --set noisy.miss_probability=0.05"
 )
 
-variants=("")
-[ "$shield" = 1 ] && variants+=("_shield")
+# The variants of one policy: its own rows, and behind the shield where asked.
+policy_variants() {
+  echo "-"
+  if [ "$shield" = 1 ]; then
+    if [ -z "$shield_policies" ] || [[ " $shield_policies " == *" $1 "* ]]; then echo "_shield"; fi
+  fi
+}
 variant_flag() { [ "$1" = "_shield" ] && echo " --shield" || true; }
 
 # `names` of the jobs of one policy variant, in table order.
@@ -80,7 +89,8 @@ job_names() {
 
 job_commands() {
   for policy in $policies; do
-    for variant in "${variants[@]}"; do
+    for variant in $(policy_variants "$policy"); do
+      [ "$variant" = - ] && variant=""
       local flag base
       flag="$(variant_flag "$variant")"
       base="$bin eval --policy $policy --fov 270 $test_set$flag --threads $threads --quiet"
@@ -101,7 +111,8 @@ merge() {
   : > "$out"
   rm -f "$paired"
   for policy in $policies; do
-    for variant in "${variants[@]}"; do
+    for variant in $(policy_variants "$policy"); do
+      [ "$variant" = - ] && variant=""
       for name in $(job_names); do
         local part="$parts/${policy}${variant}_$name.csv"
         [ -f "$part" ] || { echo "missing $part (run its job first)" >&2; exit 1; }

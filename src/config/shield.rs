@@ -36,7 +36,7 @@ impl Default for ShieldConfig {
         ShieldConfig {
             enabled: false,
             horizon_s: 1.0,
-            margin_m: 0.05,
+            margin_m: 0.1,
             neighbor_dist_m: 4.0,
             use_predictions: true,
             use_beliefs: true,
