@@ -347,23 +347,32 @@ mod tests {
         );
     }
 
-    /// The shipped BNBRL+ was trained by hand-chained invocations whose configs its folder
-    /// keeps; configs/bnbrl_plus.toml's three stages are exactly those configs.
+    /// The recipe-trained models keep the config of each stage they ran, and
+    /// configs/KIND.toml's three stages are exactly those configs (the shipped BNBRL+ was
+    /// trained by hand-chained invocations before recipes existed, BNDNN's first stage by a
+    /// one-stage config).
     #[test]
-    fn the_bnbrl_plus_recipe_resolves_to_the_configs_the_shipped_model_was_trained_with() {
+    fn the_recipe_models_resolve_to_the_configs_they_were_trained_with() {
         let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-        let recipe = Config::load(&root.join("configs/bnbrl_plus.toml")).unwrap();
-        let model = root.join("models/bnbrl_plus");
-        let trained = [
-            "config_until_update_5209.toml",
-            "config_until_update_7709.toml",
-            "config.toml",
-        ];
-        assert_eq!(recipe.stage_end_updates(), [5209, 7709, 55417]);
-        for (i, file) in trained.iter().enumerate() {
-            let mut saved = Config::load(&model.join(file)).unwrap();
-            saved.train.out_dir = recipe.train.out_dir.clone();
-            assert_eq!(recipe.stage(i), saved, "stage {} against {file}", i + 1);
+        for kind in ["bnbrl_plus", "bndnn"] {
+            let recipe = Config::load(&root.join(format!("configs/{kind}.toml"))).unwrap();
+            let model = root.join(format!("models/{kind}"));
+            let trained = [
+                "config_until_update_5209.toml",
+                "config_until_update_7709.toml",
+                "config.toml",
+            ];
+            assert_eq!(recipe.stage_end_updates(), [5209, 7709, 55417], "{kind}");
+            for (i, file) in trained.iter().enumerate() {
+                let mut saved = Config::load(&model.join(file)).unwrap();
+                saved.train.out_dir = recipe.train.out_dir.clone();
+                assert_eq!(
+                    recipe.stage(i),
+                    saved,
+                    "{kind}: stage {} against {file}",
+                    i + 1
+                );
+            }
         }
     }
 
@@ -383,14 +392,14 @@ mod tests {
         }
     }
 
-    /// BNDNN, BNBRL and DS-RNN ship at the paper's protocol budget (1.5M steps at 270° from
+    /// BNBRL and DS-RNN ship at the paper's protocol budget (1.5M steps at 270° from
     /// the start, synchronous PPO): their TRAINED.md rebuilds them from the recipe config with
     /// `--set train.stages=[] --set train.overlap_rollout=false --steps 1500000`.
     #[test]
     fn the_protocol_models_are_the_recipe_configs_without_stages() {
         let root = Path::new(env!("CARGO_MANIFEST_DIR"));
         let set = |flag: &str| flag.parse::<super::super::KeyOverride>().unwrap();
-        for kind in ["dsrnn", "bndnn", "bnbrl"] {
+        for kind in ["dsrnn", "bnbrl"] {
             let mut c = Config::load_with_overrides(
                 &root.join(format!("configs/{kind}.toml")),
                 &[set("train.stages=[]"), set("train.overlap_rollout=false")],
