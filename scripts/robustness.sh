@@ -70,11 +70,11 @@ extra_levels=(
   "noisy0.05m5pct|--scenario noisy --set noisy.position_sigma_m=0.05 --set noisy.miss_probability=0.05"
 )
 
-# The variants of one policy: its own rows, and behind the shield where asked.
-policy_variants() {
-  echo "-"
+# Sets `variants` to those of one policy: its own rows, and behind the shield where asked.
+set_variants() {
+  variants=("")
   if [ "$shield" = 1 ]; then
-    if [ -z "$shield_policies" ] || [[ " $shield_policies " == *" $1 "* ]]; then echo "_shield"; fi
+    if [ -z "$shield_policies" ] || [[ " $shield_policies " == *" $1 "* ]]; then variants+=("_shield"); fi
   fi
 }
 variant_flag() { [ "$1" = "_shield" ] && echo " --shield" || true; }
@@ -89,8 +89,8 @@ job_names() {
 
 job_commands() {
   for policy in $policies; do
-    for variant in $(policy_variants "$policy"); do
-      [ "$variant" = - ] && variant=""
+    set_variants "$policy"
+    for variant in "${variants[@]}"; do
       local flag base
       flag="$(variant_flag "$variant")"
       base="$bin eval --policy $policy --fov 270 $test_set$flag --threads $threads --quiet"
@@ -111,8 +111,8 @@ merge() {
   : > "$out"
   rm -f "$paired"
   for policy in $policies; do
-    for variant in $(policy_variants "$policy"); do
-      [ "$variant" = - ] && variant=""
+    set_variants "$policy"
+    for variant in "${variants[@]}"; do
       for name in $(job_names); do
         local part="$parts/${policy}${variant}_$name.csv"
         [ -f "$part" ] || { echo "missing $part (run its job first)" >&2; exit 1; }

@@ -155,62 +155,58 @@ fn the_animation_shows_each_recorded_step_at_its_time_in_chromium() {
         ]);
         screenshot(&browser, &path, size, 100, &work)
     };
-    let hung = || {
+    // Every screenshot returns None where the browser hung; the checks then stop there.
+    let checked = (|| -> Option<()> {
+        // Headless Chromium's virtual clock lands within about one step of the time asked for
+        // (seen: 2,300 ms showing step 10 and 2,375 ms step 9), so each screenshot must be
+        // exactly the still of its step or of a neighbour, and the two must show different
+        // steps in order. A browser's first screenshot on a fresh machine can be painted
+        // before its fonts are ready (seen once in CI): one warm-up screenshot first, and up
+        // to three tries each.
+        let dt_ms = 250;
+        still(0)?;
+        let mut shown_steps = Vec::new();
+        let mut stills_of_shown = Vec::new();
+        for step in [2u64, 9] {
+            let at_ms = step * dt_ms + dt_ms / 2;
+            let stills = (step - 1..=step + 1)
+                .map(|k| still(k).map(|png| (k, png)))
+                .collect::<Option<Vec<(u64, Vec<u8>)>>>()?;
+            let mut matching = Vec::new();
+            for _ in 0..3 {
+                let shown = screenshot(&browser, &animated, size, at_ms, &work)?;
+                matching = stills
+                    .iter()
+                    .filter(|(_, png)| *png == shown)
+                    .map(|(k, _)| *k)
+                    .collect();
+                if !matching.is_empty() {
+                    break;
+                }
+            }
+            assert!(
+                matching.len() == 1,
+                "at {at_ms} ms the animation is not the still of step {step} or a neighbour \
+                 (matches: {matching:?})"
+            );
+            shown_steps.push(matching[0]);
+            stills_of_shown.push(stills.into_iter().find(|(k, _)| *k == step).unwrap().1);
+        }
+        assert!(
+            shown_steps[0] < shown_steps[1],
+            "steps shown: {shown_steps:?}"
+        );
+        assert!(
+            stills_of_shown[0] != stills_of_shown[1],
+            "steps 2 and 9 look the same"
+        );
+        Some(())
+    })();
+    if checked.is_none() {
         eprintln!(
             "SKIPPED: Chromium at {} did not finish a screenshot within {SCREENSHOT_LIMIT_S} s \
              and was killed; the animated SVG was not checked in a browser",
             browser.display()
         );
-    };
-    // Headless Chromium's virtual clock lands within about one step of the time asked for
-    // (seen: 2,300 ms showing step 10 and 2,375 ms step 9), so each screenshot must be exactly
-    // the still of its step or of a neighbour, and the two must show different steps in order.
-    // A browser's first screenshot on a fresh machine can be painted before its fonts are
-    // ready (seen once in CI): one warm-up screenshot first, and up to three tries each.
-    let dt_ms = 250;
-    if still(0).is_none() {
-        hung();
-        return;
     }
-    let mut shown_steps = Vec::new();
-    for step in [2u64, 9] {
-        let at_ms = step * dt_ms + dt_ms / 2;
-        let Some(stills) = (step - 1..=step + 1)
-            .map(|k| still(k).map(|png| (k, png)))
-            .collect::<Option<Vec<(u64, Vec<u8>)>>>()
-        else {
-            hung();
-            return;
-        };
-        let mut matching = Vec::new();
-        for _ in 0..3 {
-            let Some(shown) = screenshot(&browser, &animated, size, at_ms, &work) else {
-                hung();
-                return;
-            };
-            matching = stills
-                .iter()
-                .filter(|(_, png)| *png == shown)
-                .map(|(k, _)| *k)
-                .collect();
-            if !matching.is_empty() {
-                break;
-            }
-        }
-        assert!(
-            matching.len() == 1,
-            "at {at_ms} ms the animation is not the still of step {step} or a neighbour \
-             (matches: {matching:?})"
-        );
-        shown_steps.push(matching[0]);
-    }
-    assert!(
-        shown_steps[0] < shown_steps[1],
-        "steps shown: {shown_steps:?}"
-    );
-    let (Some(two), Some(nine)) = (still(2), still(9)) else {
-        hung();
-        return;
-    };
-    assert!(two != nine, "steps 2 and 9 look the same");
 }
