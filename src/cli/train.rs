@@ -152,6 +152,14 @@ pub(super) fn run_train(args: &TrainArgs) -> Result<()> {
             .last_success_rate
             .map_or("-".into(), |sr| format!("{:.1} %", 100.0 * sr))
     );
+    if let Some(w) = outcome.shield.filter(|w| w.commands > 0) {
+        say!(
+            "shield in the loop: it changed {:.1} % of this run's {} training commands, by {:.2} m/s on average (PPO learns from the policy's own actions)",
+            100.0 * w.changed as f64 / w.commands as f64,
+            w.commands,
+            w.change_sum / w.changed.max(1) as f64
+        );
+    }
     let p = &outcome.profile;
     let pct = |x: f64| 100.0 * x / p.total_s.max(1e-9);
     if config.train.overlap_rollout {

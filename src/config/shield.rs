@@ -9,7 +9,9 @@ use super::errors::Checker;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ShieldConfig {
-    /// Whether evaluation passes each command through the shield (`bnbrl eval --shield`).
+    /// Whether each command passes through the shield: in evaluation (`bnbrl eval --shield`)
+    /// and, set in a training config, in the training environments (the policy learns with
+    /// the shield in the loop).
     pub enabled: bool,
     /// Time horizon τ of the velocity obstacles (s): the command must keep the robot clear of
     /// every human it knows of for this long, each assumed to keep its estimated velocity.

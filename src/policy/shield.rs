@@ -76,6 +76,17 @@ impl Shield {
         self.previous.fill(None);
     }
 
+    /// Keeps `scan`'s detections for the next decision's velocity estimates, as
+    /// [`Shield::filter`] does: a replayed episode calls it in place of each filtered step.
+    pub fn remember(&mut self, scan: &Scan) {
+        self.previous.fill(None);
+        for h in &scan.humans {
+            if let Some(slot) = self.previous.get_mut(h.id) {
+                *slot = Some((h.generation, h.position));
+            }
+        }
+    }
+
     /// The velocity to execute for `command` (m/s), given the scan the policy acted on, its
     /// predicted track of each detected human (`track(id)`) and its beliefs. Call once per
     /// decision step, in order: the velocity estimates difference consecutive scans.
@@ -100,12 +111,7 @@ impl Shield {
             let velocity = self.detected_velocity(h.id, h.generation, h.position, &track);
             self.constrain(&me, h.position, velocity, self.human_radius);
         }
-        self.previous.fill(None);
-        for h in &scan.humans {
-            if let Some(slot) = self.previous.get_mut(h.id) {
-                *slot = Some((h.generation, h.position));
-            }
-        }
+        self.remember(scan);
         if self.settings.use_beliefs {
             let max_age = self.settings.belief_max_age_s;
             for b in beliefs {

@@ -4,8 +4,13 @@
 //!
 //! Training episode j of environment e has seed `episode_seed(Train, train.seed, e·2³² + j)`,
 //! a stream disjoint from validation and test episodes. Each environment remembers the actions
-//! of its current episode, so a checkpoint can rebuild the exact state by replaying them from
-//! the episode's seed (episodes are pure functions of seed and actions).
+//! its world executed in the current episode (the shield's where `shield.enabled` changed a
+//! command), so a checkpoint can rebuild the exact state by replaying them from the episode's
+//! seed (episodes are pure functions of seed and executed actions).
+//!
+//! With the shield in the loop the policy's own action stays what PPO learns from (its
+//! log-probability is the sampled action's): the shield is part of the environment the
+//! policy acts in, as it is when the policy is evaluated with `--shield`.
 
 use anyhow::{Context, Result};
 use rayon::prelude::*;
@@ -14,6 +19,7 @@ use serde::{Deserialize, Serialize};
 use crate::config::{Config, RewardConfig, Scenario};
 use crate::policy::PolicyInput;
 use crate::policy::features::{BuilderState, FeatureBatch, ObservationBuilder, builder_for};
+use crate::policy::shield::Shield;
 use crate::rl::reward::{self, StepFacts};
 use crate::sensor::{Lidar, Scan};
 use crate::sim::seeds::{SeedPurpose, episode_seed};
@@ -35,10 +41,23 @@ pub struct EnvSnapshot {
     pub episode_return: f64,
 }
 
+/// What the safety shield did to the training commands (`shield.enabled` in training).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ShieldWork {
+    /// Commands it saw.
+    pub commands: u64,
+    /// Commands it changed.
+    pub changed: u64,
+    /// Sum over the changed commands of ‖executed − command‖ (m/s).
+    pub change_sum: f64,
+}
+
 struct Env {
     world: World,
     lidar: Lidar,
     scan: Scan,
+    /// With `shield.enabled`: the shield between the policy's command and the world.
+    shield: Option<Shield>,
     snapshot: EnvSnapshot,
     report: StepReport,
     goal_distance_before: f64,
@@ -67,6 +86,10 @@ pub struct TrainEnvs {
     /// Humans of the episodes begun from now on (the curriculum's current stage).
     crowd_size: usize,
     pool: rayon::ThreadPool,
+    /// The velocities the worlds execute this step: the commands, or the shield's.
+    executed: Vec<[f32; 2]>,
+    /// The shield's work in this process (`None` without the shield).
+    pub shield_work: Option<ShieldWork>,
     /// Wall time spent in the simulator+sensor and in the predictor (s), for profiling.
     pub sim_seconds: f64,
     pub predictor_seconds: f64,
@@ -109,6 +132,7 @@ impl TrainEnvs {
                     &config.blink,
                 ),
                 scan: Scan::default(),
+                shield: config.shield.enabled.then(|| Shield::new(config)),
                 snapshot: EnvSnapshot::default(),
                 report: StepReport {
                     outcome: None,
@@ -133,6 +157,8 @@ impl TrainEnvs {
             base_seed: config.train.seed,
             crowd_size: config.sim.human_count,
             pool,
+            executed: Vec::with_capacity(n),
+            shield_work: config.shield.enabled.then(ShieldWork::default),
             sim_seconds: 0.0,
             predictor_seconds: 0.0,
         })
@@ -188,11 +214,12 @@ impl TrainEnvs {
         self.restore(&snapshots, &crowds, None)
     }
 
-    /// Rebuilds every environment from its snapshot by replaying its episode's actions in a
-    /// crowd of `crowds[e]` humans. With `observer` (saved with the snapshots) the histories,
-    /// predictions and beliefs continue exactly; without (checkpoints from before it was
-    /// saved) they are rebuilt from the replay, with one prediction at its end, so beliefs
-    /// formed during the replayed part of an episode are missing.
+    /// Rebuilds every environment from its snapshot by replaying its episode's executed
+    /// actions (the shield's, where it changed a command) in a crowd of `crowds[e]` humans.
+    /// With `observer` (saved with the snapshots) the histories, predictions and beliefs
+    /// continue exactly; without (checkpoints from before it was saved) they are rebuilt from
+    /// the replay, with one prediction at its end, so beliefs formed during the replayed part
+    /// of an episode are missing.
     pub fn restore(
         &mut self,
         snapshots: &[EnvSnapshot],
@@ -210,6 +237,9 @@ impl TrainEnvs {
             let env = &mut self.envs[e];
             env.snapshot = snapshot.clone();
             for a in &snapshot.actions {
+                if let Some(shield) = &mut env.shield {
+                    shield.remember(&env.scan);
+                }
                 let report = env.world.step(Vec2::new(f64::from(a[0]), f64::from(a[1])));
                 anyhow::ensure!(
                     report.outcome.is_none(),
@@ -243,18 +273,56 @@ impl TrainEnvs {
             episode_return: 0.0,
         };
         env.world.reset(seed);
+        if let Some(shield) = &mut env.shield {
+            shield.reset();
+        }
         env.lidar.scan(&env.world, &mut env.scan);
         self.builder.reset_env(e, &env.scan, &env.world.robot);
     }
 
-    /// Applies `actions` (`[E, 2]`) to every environment, computes rewards, and resets the
-    /// environments whose episode ended.
+    /// The velocity each world executes for the policies' `actions`: the shield's (with
+    /// `shield.enabled`), given each environment's scan, predicted tracks and beliefs, else
+    /// the action. The shield reads the observation builder, so it runs here, one environment
+    /// after another, before the parallel step.
+    fn shield_actions(&mut self, actions: &[f32]) {
+        self.executed.clear();
+        for (e, env) in self.envs.iter_mut().enumerate() {
+            let a = [actions[2 * e], actions[2 * e + 1]];
+            let (Some(shield), Some(work)) = (&mut env.shield, &mut self.shield_work) else {
+                self.executed.push(a);
+                continue;
+            };
+            let builder = &self.builder;
+            let out = shield.filter(
+                Vec2::new(f64::from(a[0]), f64::from(a[1])),
+                &env.world.robot,
+                &env.scan,
+                |id| builder.predicted_track(e, id),
+                builder.beliefs(e),
+            );
+            work.commands += 1;
+            if out.changed {
+                work.changed += 1;
+                work.change_sum += out.change;
+                // In f32, as the snapshot records it, so a replay executes the same velocity.
+                self.executed
+                    .push([out.velocity.x as f32, out.velocity.y as f32]);
+            } else {
+                self.executed.push(a);
+            }
+        }
+    }
+
+    /// Applies `actions` (`[E, 2]`, through the shield with `shield.enabled`) to every
+    /// environment, computes rewards, and resets the environments whose episode ended.
     pub fn step(&mut self, actions: &[f32], out: &mut StepResult) -> Result<()> {
         let n = self.envs.len();
         let started = std::time::Instant::now();
+        self.shield_actions(actions);
+        let executed = &self.executed;
         self.pool.install(|| {
             self.envs.par_iter_mut().enumerate().for_each(|(e, env)| {
-                let a = [actions[2 * e], actions[2 * e + 1]];
+                let a = executed[e];
                 env.goal_distance_before = env.world.robot.position.distance(env.world.robot.goal);
                 env.report = env.world.step(Vec2::new(f64::from(a[0]), f64::from(a[1])));
                 env.snapshot.actions.push(a);
@@ -503,6 +571,75 @@ mod tests {
             "{:?}",
             out.rewards
         );
+    }
+
+    #[test]
+    fn a_shielded_training_robot_driving_at_a_human_is_steered_clear_of_it() {
+        let mut c = config();
+        (c.train.envs, c.sim.human_count, c.sensor.fov_deg) = (1, 1, 360.0);
+        let drive = |shield: bool| {
+            let mut c = c.clone();
+            c.shield.enabled = shield;
+            let mut e = scripted_scene(&c);
+            let env = &mut e.envs[0];
+            env.lidar.scan(&env.world, &mut env.scan);
+            let mut out = StepResult::default();
+            for _ in 0..8 {
+                // Straight at the human walking towards the robot at 1 m/s.
+                e.step(&[1.0, 0.0], &mut out).unwrap();
+                if let Some(end) = out.ended.first() {
+                    return (Some(end.outcome), e);
+                }
+            }
+            (None, e)
+        };
+        let (unshielded, plain) = drive(false);
+        assert_eq!(unshielded, Some(Outcome::Collision));
+        assert_eq!(plain.shield_work, None);
+        let (shielded, e) = drive(true);
+        assert_eq!(shielded, None, "the shield must keep the robot clear");
+        let work = e.shield_work.unwrap();
+        assert_eq!(work.commands, 8);
+        assert!(work.changed > 0 && work.change_sum > 0.0, "{work:?}");
+        // The snapshot holds what the world executed, not the command.
+        assert!(e.envs[0].snapshot.actions.iter().any(|a| *a != [1.0, 0.0]));
+    }
+
+    #[test]
+    fn a_shielded_run_restores_exactly_from_the_executed_actions() {
+        let mut c = config();
+        c.policy.kind = crate::config::PolicyKind::BnbrlPlus;
+        c.sim.human_count = 8;
+        c.sensor.fov_deg = 180.0;
+        c.shield.enabled = true;
+        // Velocities from the last two scans, so the shield's own memory must be restored.
+        c.shield.use_predictions = false;
+        let mut a = envs(&c);
+        let mut out = StepResult::default();
+        for t in 0..41 {
+            let angle = t as f32 * 0.45;
+            let actions: Vec<f32> = (0..3)
+                .flat_map(|i| [(angle + i as f32).cos(), (angle + i as f32).sin()])
+                .collect();
+            a.step(&actions, &mut out).unwrap();
+        }
+        assert!(
+            a.shield_work.unwrap().changed > 0,
+            "the scene must be shielded"
+        );
+        let mut b = envs(&c);
+        b.restore(&a.snapshots(), &a.crowd_sizes(), Some(a.observer_state()))
+            .unwrap();
+        assert_eq!(a.obs, b.obs);
+        let mut out_b = StepResult::default();
+        for t in 0..12 {
+            let actions: Vec<f32> = (0..6).map(|i| ((t * 5 + i) as f32 * 0.7).sin()).collect();
+            a.step(&actions, &mut out).unwrap();
+            b.step(&actions, &mut out_b).unwrap();
+            assert_eq!(out.rewards, out_b.rewards, "step {t}");
+            assert_eq!(a.obs, b.obs, "step {t}");
+        }
+        assert_eq!(a.snapshots(), b.snapshots());
     }
 
     #[test]

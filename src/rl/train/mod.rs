@@ -27,6 +27,7 @@ use anyhow::{Context, Result};
 
 use crate::config::{Config, StageInfo};
 use crate::policy::net::ActorCritic;
+use crate::rl::envs::ShieldWork;
 
 mod run_folder;
 mod trainer;
@@ -76,6 +77,8 @@ pub struct TrainOutcome {
     pub parameters: usize,
     /// The stage of the recipe the run ended in (its only stage without `[[train.stages]]`).
     pub stage: StageInfo,
+    /// What the shield did to this call's training commands (with `shield.enabled`).
+    pub shield: Option<ShieldWork>,
 }
 
 /// Wall time of this run by phase (s).
@@ -115,11 +118,6 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
         config.policy.kind.is_learned(),
         "policy.kind = \"{}\" is not a trainable network (choose dsrnn, gst_hh_attn, bndnn, bnbrl or bnbrl_plus)",
         config.policy.kind.name()
-    );
-    anyhow::ensure!(
-        !config.shield.enabled,
-        "shield.enabled = true: training with the safety shield in the loop is not built; \
-         train without it and evaluate with `bnbrl eval --shield`"
     );
     anyhow::ensure!(
         config.sensor.position_noise_m == 0.0 && config.sensor.miss_probability == 0.0,
@@ -165,6 +163,11 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
             o.profile = o.profile.plus(&d.profile);
             o.steps_per_s = o.steps_this_run as f64 / o.profile.total_s.max(1e-9);
             o.last_success_rate = o.last_success_rate.or(d.last_success_rate);
+            if let (Some(a), Some(b)) = (&mut o.shield, d.shield) {
+                a.commands += b.commands;
+                a.changed += b.changed;
+                a.change_sum += b.change_sum;
+            }
         }
         let stop = o.interrupted || max_updates.is_some_and(|m| o.updates_this_run >= m);
         done = Some(o);

@@ -457,6 +457,33 @@ fn a_checkpoint_without_its_observation_state_or_with_a_damaged_state_is_refused
 }
 
 #[test]
+fn a_run_with_the_shield_in_the_loop_resumes_exactly_and_reports_its_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = |name: &str| {
+        let mut c = tiny_config(&dir.path().join(name), PolicyKind::BnbrlPlus);
+        c.sim.human_count = 12;
+        c.shield.enabled = name != "plain";
+        c
+    };
+    let whole = config("whole");
+    let out = train(&whole, opts(false, None)).unwrap();
+    let work = out.shield.expect("the shield's work is reported");
+    assert_eq!(work.commands, out.steps_this_run);
+    assert!(work.changed > 0, "{work:?}");
+    let split = config("split");
+    assert_eq!(train(&split, opts(false, Some(2))).unwrap().updates, 2);
+    assert_eq!(train(&split, opts(true, None)).unwrap().updates, 4);
+    assert_same_weights(&whole, &split, "shield in the loop");
+    assert_same_progress(&whole, &split, "shield in the loop");
+    // The shield changes what the worlds execute, so the run differs from an unshielded one.
+    let plain = config("plain");
+    assert_eq!(train(&plain, opts(false, None)).unwrap().shield, None);
+    let a = fingerprint(&whole, &whole.train.out_dir.join("model.bpk"));
+    let b = fingerprint(&plain, &plain.train.out_dir.join("model.bpk"));
+    assert_ne!(a, b);
+}
+
+#[test]
 fn the_orca_policy_cannot_be_trained_and_a_changed_config_cannot_resume() {
     let dir = tempfile::tempdir().unwrap();
     let c = tiny_config(dir.path(), PolicyKind::Orca);

@@ -549,6 +549,7 @@ impl<'a> Trainer<'a> {
             steps_this_run,
             updates_this_run: self.updates_this_run,
             stage: self.stage,
+            shield: self.acting.envs.shield_work,
         }
     }
 }
