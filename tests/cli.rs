@@ -207,15 +207,36 @@ fn shielded_evaluation_names_its_rows_and_reports_and_records_the_shield() {
     fails_mentioning(&out, &["--set shield.horizon_s=0", "shield.horizon_s"]);
     let out = bnbrl(&["eval", "--policy", "orca", "--set", "shield.horizn_s=1"]);
     fails_mentioning(&out, &["shield.horizn_s"]);
-    // Training refuses the shield rather than ignoring it.
-    let cfg = dir.path().join("train.toml");
-    std::fs::write(
-        &cfg,
-        "[policy]\nkind = \"gst_hh_attn\"\n[shield]\nenabled = true\n",
-    )
-    .unwrap();
-    let out = bnbrl(&["train", "--config", cfg.to_str().unwrap()]);
-    fails_mentioning(&out, &["shield.enabled", "bnbrl eval --shield"]);
+    // Training with the shield in the loop: it says what the shield did, the run keeps it on,
+    // and a bad shield setting is refused before training, naming the key.
+    let cfg = tiny_train_config(dir.path(), "bnbrl_plus");
+    let c = cfg.to_str().unwrap();
+    let out = bnbrl(&[
+        "train",
+        "--config",
+        c,
+        "--quiet",
+        "--set",
+        "shield.margin_m=-1",
+    ]);
+    fails_mentioning(&out, &["shield.margin_m"]);
+    let out = bnbrl(&[
+        "train",
+        "--config",
+        c,
+        "--quiet",
+        "--set",
+        "shield.enabled=true",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(
+        stdout(&out).contains("shield in the loop: it changed"),
+        "{}",
+        stdout(&out)
+    );
+    let saved = std::fs::read_to_string(dir.path().join("bnbrl_plus/config.toml")).unwrap();
+    let shield = saved.split("[shield]").nth(1).unwrap();
+    assert!(shield.contains("enabled = true"), "{saved}");
 }
 
 #[test]
