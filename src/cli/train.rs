@@ -155,9 +155,9 @@ pub(super) fn run_train(args: &TrainArgs) -> Result<()> {
     if let Some(w) = outcome.shield.filter(|w| w.commands > 0) {
         say!(
             "shield in the loop: it changed {:.1} % of this run's {} training commands, by {:.2} m/s on average (PPO learns from the policy's own actions)",
-            100.0 * w.changed as f64 / w.commands as f64,
+            100.0 * f64::from(w.tally.changed_steps) / w.commands as f64,
             w.commands,
-            w.change_sum / w.changed.max(1) as f64
+            w.tally.change_sum / f64::from(w.tally.changed_steps.max(1))
         );
     }
     let p = &outcome.profile;

@@ -43,13 +43,7 @@ pub struct EpisodeResult {
 }
 
 /// The safety shield's work over one episode.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct ShieldTally {
-    /// Decision steps whose command it changed.
-    pub changed_steps: u32,
-    /// Sum over those steps of ‖executed − command‖ (m/s).
-    pub change_sum: f64,
-}
+pub use crate::policy::shield::ShieldTally;
 
 impl EpisodeResult {
     /// This episode's ITR (%).
@@ -135,10 +129,7 @@ pub fn summarize(results: &[EpisodeResult]) -> Summary {
     let tally = results
         .iter()
         .filter_map(|r| r.shield)
-        .fold(ShieldTally::default(), |a, t| ShieldTally {
-            changed_steps: a.changed_steps + t.changed_steps,
-            change_sum: a.change_sum + t.change_sum,
-        });
+        .fold(ShieldTally::default(), ShieldTally::plus);
     let decisions: u32 = results.iter().map(|r| r.decision_steps).sum();
     let steps: u64 = results.iter().map(|r| u64::from(r.steps)).sum();
     let discomfort: u64 = results.iter().map(|r| u64::from(r.discomfort_steps)).sum();

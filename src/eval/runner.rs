@@ -108,10 +108,7 @@ impl EpisodeRunner {
             return command;
         };
         let out = shield.filter(command, &self.world.robot, &self.scan, track, beliefs);
-        if out.changed {
-            self.shield_tally.changed_steps += 1;
-            self.shield_tally.change_sum += out.change;
-        }
+        self.shield_tally.record(&out);
         if let Some(r) = &mut self.recording {
             r.mark_shielded(out.changed);
         }

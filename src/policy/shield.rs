@@ -34,6 +34,33 @@ pub struct Shielded {
     pub change: f64,
 }
 
+/// What a shield did over a span of decisions (an episode, a training run).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ShieldTally {
+    /// Decision steps whose command it changed.
+    pub changed_steps: u32,
+    /// Sum over those steps of ‖executed − command‖ (m/s).
+    pub change_sum: f64,
+}
+
+impl ShieldTally {
+    /// Counts one call of [`Shield::filter`].
+    pub fn record(&mut self, out: &Shielded) {
+        if out.changed {
+            self.changed_steps += 1;
+            self.change_sum += out.change;
+        }
+    }
+
+    /// Both spans together.
+    pub fn plus(self, other: ShieldTally) -> ShieldTally {
+        ShieldTally {
+            changed_steps: self.changed_steps + other.changed_steps,
+            change_sum: self.change_sum + other.change_sum,
+        }
+    }
+}
+
 /// One environment's shield. Allocates nothing per step once its buffers have grown to the
 /// crowd size.
 #[derive(Debug, Clone)]

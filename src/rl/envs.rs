@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 use crate::config::{Config, RewardConfig, Scenario};
 use crate::policy::PolicyInput;
 use crate::policy::features::{BuilderState, FeatureBatch, ObservationBuilder, builder_for};
-use crate::policy::shield::Shield;
+use crate::policy::shield::{Shield, ShieldTally};
 use crate::rl::reward::{self, StepFacts};
 use crate::sensor::{Lidar, Scan};
 use crate::sim::seeds::{SeedPurpose, episode_seed};
@@ -46,10 +46,8 @@ pub struct EnvSnapshot {
 pub struct ShieldWork {
     /// Commands it saw.
     pub commands: u64,
-    /// Commands it changed.
-    pub changed: u64,
-    /// Sum over the changed commands of ‖executed − command‖ (m/s).
-    pub change_sum: f64,
+    /// The commands it changed and by how much.
+    pub tally: ShieldTally,
 }
 
 struct Env {
@@ -301,9 +299,8 @@ impl TrainEnvs {
                 builder.beliefs(e),
             );
             work.commands += 1;
+            work.tally.record(&out);
             if out.changed {
-                work.changed += 1;
-                work.change_sum += out.change;
                 // In f32, as the snapshot records it, so a replay executes the same velocity.
                 self.executed
                     .push([out.velocity.x as f32, out.velocity.y as f32]);
@@ -600,7 +597,10 @@ mod tests {
         assert_eq!(shielded, None, "the shield must keep the robot clear");
         let work = e.shield_work.unwrap();
         assert_eq!(work.commands, 8);
-        assert!(work.changed > 0 && work.change_sum > 0.0, "{work:?}");
+        assert!(
+            work.tally.changed_steps > 0 && work.tally.change_sum > 0.0,
+            "{work:?}"
+        );
         // The snapshot holds what the world executed, not the command.
         assert!(e.envs[0].snapshot.actions.iter().any(|a| *a != [1.0, 0.0]));
     }
@@ -624,7 +624,7 @@ mod tests {
             a.step(&actions, &mut out).unwrap();
         }
         assert!(
-            a.shield_work.unwrap().changed > 0,
+            a.shield_work.unwrap().tally.changed_steps > 0,
             "the scene must be shielded"
         );
         let mut b = envs(&c);

@@ -165,8 +165,7 @@ pub fn train(config: &Config, mut opts: TrainOptions) -> Result<TrainOutcome> {
             o.last_success_rate = o.last_success_rate.or(d.last_success_rate);
             if let (Some(a), Some(b)) = (&mut o.shield, d.shield) {
                 a.commands += b.commands;
-                a.changed += b.changed;
-                a.change_sum += b.change_sum;
+                a.tally = a.tally.plus(b.tally);
             }
         }
         let stop = o.interrupted || max_updates.is_some_and(|m| o.updates_this_run >= m);

@@ -469,7 +469,7 @@ fn a_run_with_the_shield_in_the_loop_resumes_exactly_and_reports_its_work() {
     let out = train(&whole, opts(false, None)).unwrap();
     let work = out.shield.expect("the shield's work is reported");
     assert_eq!(work.commands, out.steps_this_run);
-    assert!(work.changed > 0, "{work:?}");
+    assert!(work.tally.changed_steps > 0, "{work:?}");
     let split = config("split");
     assert_eq!(train(&split, opts(false, Some(2))).unwrap().updates, 2);
     assert_eq!(train(&split, opts(true, None)).unwrap().updates, 4);
