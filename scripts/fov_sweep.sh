@@ -29,6 +29,8 @@
 #     --merge             only merge the per-job CSVs of a previous run into the output CSVs
 #     --shield            also evaluate every policy behind the safety shield (`bnbrl eval
 #                         --shield`): its rows (KIND+shield) follow each policy's own rows
+#     --shield-policies "..."  only these policies also behind the shield (implies --shield;
+#                         e.g. "gst_hh_attn bnbrl_plus" in a six-policy sweep)
 #
 # Every job writes its own CSV under <out>.parts/ (policy_fovF.csv, policy_blink.csv); the
 # final CSVs are these concatenated in table order, so jobs may finish in any order.
@@ -47,6 +49,7 @@ train_per_fov=0
 steps=2500000
 model_suffix=""
 shield=0
+shield_policies=""
 mode=run
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -66,6 +69,7 @@ while [ $# -gt 0 ]; do
     --merge) mode=merge; shift ;;
     --model-suffix) model_suffix="$2"; shift 2 ;;
     --shield) shield=1; shift ;;
+    --shield-policies) shield=1; shield_policies="$2"; shift 2 ;;
     -h|--help) sed -n '2,/^set -e/{/^#/p}' "$0" | cut -c3-; exit 0 ;;
     *) echo "unknown option: $1 (see --help)" >&2; exit 2 ;;
   esac
@@ -90,15 +94,21 @@ fi
 
 source scripts/models.sh
 
-# Each policy's evaluations without the shield, and with --shield also behind it: the flag
-# `bnbrl eval` gets and the suffix of the part files.
-variants=("")
-[ "$shield" = 1 ] && variants+=("_shield")
+# Sets `variants` to one policy's evaluations: without the shield, and with --shield (or when
+# --shield-policies names it) also behind it; each is the suffix of the part files, and
+# variant_flag the flag `bnbrl eval` gets.
+set_variants() {
+  variants=("")
+  if [ "$shield" = 1 ]; then
+    if [ -z "$shield_policies" ] || [[ " $shield_policies " == *" $1 "* ]]; then variants+=("_shield"); fi
+  fi
+}
 variant_flag() { [ "$1" = "_shield" ] && echo " --shield" || true; }
 
 # The commands of every independent job, one per line.
 job_commands() {
   for policy in $policies; do
+    set_variants "$policy"
     for variant in "${variants[@]}"; do
       local flag
       flag="$(variant_flag "$variant")"
@@ -137,6 +147,7 @@ merge() {
   mkdir -p "$(dirname "$out")"
   expected_header=""
   for policy in $policies; do
+    set_variants "$policy"
     for variant in "${variants[@]}"; do
       for fov in $fovs; do
         check_part "$parts/${policy}${variant}_fov${fov}.csv"
@@ -147,6 +158,7 @@ merge() {
   local first=1
   : > "$out"
   for policy in $policies; do
+    set_variants "$policy"
     for variant in "${variants[@]}"; do
       for fov in $fovs; do
         local part="$parts/${policy}${variant}_fov${fov}.csv"
@@ -159,6 +171,7 @@ merge() {
     first=1
     : > "$blink_out"
     for policy in $policies; do
+      set_variants "$policy"
       for variant in "${variants[@]}"; do
         local part="$parts/${policy}${variant}_blink.csv"
         # Keep the header and the blink row (the standard row is its Δ reference).

@@ -135,6 +135,119 @@ impl PairedComparison {
     }
 }
 
+/// Whether one policy loses less than another from a change of scenario (e.g. blink against
+/// standard), episode by episode: each episode's drop is its outcome under the change minus
+/// its outcome without it (−1, 0 or +1 for each policy), and the difference of the two drops
+/// (−2 … +2 per episode) is averaged. Also the row `compare --against --csv` appends
+/// ([`DROP_CSV_HEADER`]).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct DropComparison {
+    /// A and B under the change, and each one's reference (their outcome files).
+    pub a: String,
+    pub a0: String,
+    pub b: String,
+    pub b0: String,
+    pub episodes: usize,
+    /// SR change of A (A − A0) and of B (B − B0), points.
+    pub drop_a_pct: f64,
+    pub drop_b_pct: f64,
+    /// (A − A0) − (B − B0), points: positive when A loses less (or gains more) than B.
+    pub diff_pct: f64,
+    /// Paired (Wald) 95 % interval of that difference, from the per-episode differences.
+    pub diff_ci_low_pct: f64,
+    pub diff_ci_high_pct: f64,
+    /// Episodes whose difference of drops favours A (> 0) and B (< 0).
+    pub favour_a: usize,
+    pub favour_b: usize,
+    /// Two-sided exact sign test on those episodes (McNemar's test is the same test on a
+    /// plain paired comparison).
+    pub sign_p: f64,
+}
+
+/// The header of `compare --against --csv`, kept stable for scripts (checked by a test).
+pub const DROP_CSV_HEADER: &str = "a,a0,b,b0,episodes,drop_a_pct,drop_b_pct,diff_pct,diff_ci_low_pct,diff_ci_high_pct,favour_a,favour_b,sign_p";
+
+impl DropComparison {
+    /// Compares A's change from A0 with B's change from B0; all four must hold exactly the same
+    /// episode seeds.
+    pub fn new(
+        [(a_name, a), (a0_name, a0), (b_name, b), (b0_name, b0)]: [(&str, &BTreeMap<u64, bool>); 4],
+    ) -> Result<Self> {
+        for (name, other) in [(a0_name, a0), (b_name, b), (b0_name, b0)] {
+            let shared = a.keys().filter(|seed| other.contains_key(seed)).count();
+            anyhow::ensure!(
+                shared == a.len() && shared == other.len(),
+                "{a_name} and {name} are not of the same test episodes: {} and {}, {} shared \
+                 (evaluate all four with the same --episodes and --seed / --seeds)",
+                a.len(),
+                other.len(),
+                shared
+            );
+        }
+        let value = |s: bool| i64::from(s);
+        let (mut sum, mut sum_sq, mut favour_a, mut favour_b) = (0i64, 0i64, 0, 0);
+        let (mut drop_a, mut drop_b) = (0i64, 0i64);
+        for seed in a.keys() {
+            let da = value(a[seed]) - value(a0[seed]);
+            let db = value(b[seed]) - value(b0[seed]);
+            let d = da - db;
+            drop_a += da;
+            drop_b += db;
+            sum += d;
+            sum_sq += d * d;
+            match d.cmp(&0) {
+                std::cmp::Ordering::Greater => favour_a += 1,
+                std::cmp::Ordering::Less => favour_b += 1,
+                std::cmp::Ordering::Equal => {}
+            }
+        }
+        let n = a.len() as f64;
+        let mean = sum as f64 / n;
+        // Variance of the mean of the per-episode differences: (Σd² − (Σd)²/n) / n².
+        let var = (sum_sq as f64 - (sum as f64).powi(2) / n) / (n * n);
+        let half = Z_95 * var.max(0.0).sqrt();
+        Ok(DropComparison {
+            a: a_name.to_string(),
+            a0: a0_name.to_string(),
+            b: b_name.to_string(),
+            b0: b0_name.to_string(),
+            episodes: a.len(),
+            drop_a_pct: 100.0 * drop_a as f64 / n,
+            drop_b_pct: 100.0 * drop_b as f64 / n,
+            diff_pct: 100.0 * mean,
+            diff_ci_low_pct: 100.0 * (mean - half),
+            diff_ci_high_pct: 100.0 * (mean + half),
+            favour_a,
+            favour_b,
+            sign_p: mcnemar_exact_p(favour_a, favour_b),
+        })
+    }
+}
+
+/// The human-readable report of a drop comparison.
+pub fn format_drop_comparison(c: &DropComparison) -> String {
+    format!(
+        "change against the reference on {n} shared test episodes\n\
+         A  {da:+.1} points  {a} against {a0}\n\
+         B  {db:+.1} points  {b} against {b0}\n\
+         episodes favouring A {fa}, B {fb}\n\
+         (A − A0) − (B − B0): {d:+.1} points [95 % CI {lo:+.1}, {hi:+.1}] (paired); exact sign test p = {p}",
+        n = c.episodes,
+        a = c.a,
+        a0 = c.a0,
+        b = c.b,
+        b0 = c.b0,
+        da = c.drop_a_pct,
+        db = c.drop_b_pct,
+        fa = c.favour_a,
+        fb = c.favour_b,
+        d = c.diff_pct,
+        lo = c.diff_ci_low_pct,
+        hi = c.diff_ci_high_pct,
+        p = format_p(c.sign_p),
+    )
+}
+
 /// Two-sided exact McNemar test: P(a split at least as lopsided as `b`:`c`) for the `b + c`
 /// discordant episodes under Binomial(b + c, ½), i.e. min(1, 2·P(X ≤ min(b, c))).
 pub fn mcnemar_exact_p(b: usize, c: usize) -> f64 {
@@ -273,6 +386,48 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("comparison header"), "{e}");
+    }
+
+    #[test]
+    fn drop_comparison_pairs_each_policys_change_episode_by_episode() {
+        // Per episode (a, a0, b, b0): A keeps what B loses in episodes 0 and 1, both lose
+        // episode 2, B gains episode 3, nothing changes in 4 and 5.
+        let a = outcomes(&[true, true, false, false, true, false]);
+        let a0 = outcomes(&[true, true, true, false, true, false]);
+        let b = outcomes(&[false, false, false, true, true, false]);
+        let b0 = outcomes(&[true, true, true, false, true, false]);
+        let c = DropComparison::new([("a", &a), ("a0", &a0), ("b", &b), ("b0", &b0)]).unwrap();
+        // Drops: A −1/6, B −2/6 (−3 + 1); differences d = [1, 1, 0, −1, 0, 0].
+        assert!((c.drop_a_pct - (-100.0 / 6.0)).abs() < 1e-9);
+        assert!((c.drop_b_pct - (-200.0 / 6.0)).abs() < 1e-9);
+        assert!((c.diff_pct - 100.0 / 6.0).abs() < 1e-9);
+        assert_eq!((c.favour_a, c.favour_b), (2, 1));
+        // var = (3 − 1/6)/36 = 0.0787037; half = 1.959964·0.280542 = 0.549853.
+        assert!((c.diff_ci_low_pct - (100.0 / 6.0 - 54.9853)).abs() < 1e-3);
+        assert!((c.diff_ci_high_pct - (100.0 / 6.0 + 54.9853)).abs() < 1e-3);
+        assert_eq!(c.sign_p, 1.0, "2·(1 + 3)/8, capped at 1");
+        // A difference of drops where the change never matters is exactly zero.
+        let none = DropComparison::new([("a", &a), ("a", &a), ("b", &b), ("b", &b)]).unwrap();
+        assert_eq!(
+            (none.diff_pct, none.diff_ci_high_pct, none.sign_p),
+            (0.0, 0.0, 1.0)
+        );
+        // Episodes where one policy's change is ±1 and the other's is ∓1 count ±2.
+        let flip = DropComparison::new([("b0", &b0), ("b", &b), ("b", &b), ("b0", &b0)]).unwrap();
+        assert!((flip.diff_pct - 2.0 * (-c.drop_b_pct)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn drop_comparison_refuses_files_of_other_episodes_naming_them() {
+        let a = outcomes(&[true, false, true]);
+        let short = outcomes(&[true, false]);
+        let e = DropComparison::new([("a", &a), ("a0", &a), ("b", &a), ("b0", &short)])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("a and b0") && e.contains("3 and 2, 2 shared"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -450,6 +450,42 @@ fn compare_pairs_two_evaluations_of_the_same_episodes() {
         file("150").to_str().unwrap(),
     ]);
     fails_mentioning(&out, &["A has 12, B 5, 5 shared", "--seeds"]);
+    // The difference of drops: A = 120° against A0 = 270°, B = B0 = 270° (no change), so it is
+    // A's own drop; its row needs a file of its own header.
+    let drops = dir.path().join("drops.csv");
+    let against = |csv: &Path| {
+        bnbrl(&[
+            "compare",
+            file("120").to_str().unwrap(),
+            file("270").to_str().unwrap(),
+            "--against",
+            file("270").to_str().unwrap(),
+            file("270").to_str().unwrap(),
+            "--csv",
+            csv.to_str().unwrap(),
+        ])
+    };
+    let out = against(&drops);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = stdout(&out);
+    let drop = 100.0 * (narrow as f64 - wide as f64) / 12.0;
+    assert!(
+        text.contains(&format!("(A − A0) − (B − B0): {drop:+.1} points")),
+        "{text}"
+    );
+    let rows = csv_rows(&drops);
+    assert_eq!(rows.len(), 1);
+    assert!((rows[0][7].parse::<f64>().unwrap() - drop).abs() < 1e-9);
+    fails_mentioning(&against(&table), &["drop comparison header", "pairs.csv"]);
+    let out = bnbrl(&[
+        "compare",
+        file("270").to_str().unwrap(),
+        file("270").to_str().unwrap(),
+        "--against",
+        file("270").to_str().unwrap(),
+        file("150").to_str().unwrap(),
+    ]);
+    fails_mentioning(&out, &["12 and 5, 5 shared", "orca_standard_fov150.csv"]);
 }
 
 #[test]
