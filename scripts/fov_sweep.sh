@@ -94,17 +94,6 @@ fi
 
 source scripts/models.sh
 
-# Sets `variants` to one policy's evaluations: without the shield, and with --shield (or when
-# --shield-policies names it) also behind it; each is the suffix of the part files, and
-# variant_flag the flag `bnbrl eval` gets.
-set_variants() {
-  variants=("")
-  if [ "$shield" = 1 ]; then
-    if [ -z "$shield_policies" ] || [[ " $shield_policies " == *" $1 "* ]]; then variants+=("_shield"); fi
-  fi
-}
-variant_flag() { [ "$1" = "_shield" ] && echo " --shield" || true; }
-
 # The commands of every independent job, one per line.
 job_commands() {
   for policy in $policies; do

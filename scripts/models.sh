@@ -1,6 +1,7 @@
-# Sourced by scripts/fov_sweep.sh and scripts/trajectories.sh: which model folder evaluates a
-# policy. ORCA has none; a learned policy uses its shipped models/KIND, or models/KIND$SUFFIX
-# when a --model-suffix is given.
+# Sourced by scripts/fov_sweep.sh, scripts/robustness.sh and scripts/trajectories.sh: which
+# model folder evaluates a policy, and which of its evaluations run behind the shield. ORCA has
+# no model folder; a learned policy uses its shipped models/KIND, or models/KIND$SUFFIX when a
+# --model-suffix is given.
 learned() { [ "$1" != orca ]; }
 # model_args POLICY SUFFIX: the `bnbrl eval` arguments naming that policy's model.
 model_args() {
@@ -23,3 +24,13 @@ check_model_suffix() {
     fi
   done
 }
+# set_variants POLICY: sets `variants` to that policy's evaluations: without the shield, and,
+# when the caller's `shield` is 1 and its `shield_policies` is empty or names POLICY, also
+# behind it; each is the suffix of the part files, and variant_flag the flag `bnbrl eval` gets.
+set_variants() {
+  variants=("")
+  if [ "$shield" = 1 ]; then
+    if [ -z "$shield_policies" ] || [[ " $shield_policies " == *" $1 "* ]]; then variants+=("_shield"); fi
+  fi
+}
+variant_flag() { [ "$1" = "_shield" ] && echo " --shield" || true; }

@@ -70,14 +70,7 @@ extra_levels=(
   "noisy0.05m5pct|--scenario noisy --set noisy.position_sigma_m=0.05 --set noisy.miss_probability=0.05"
 )
 
-# Sets `variants` to those of one policy: its own rows, and behind the shield where asked.
-set_variants() {
-  variants=("")
-  if [ "$shield" = 1 ]; then
-    if [ -z "$shield_policies" ] || [[ " $shield_policies " == *" $1 "* ]]; then variants+=("_shield"); fi
-  fi
-}
-variant_flag() { [ "$1" = "_shield" ] && echo " --shield" || true; }
+source scripts/models.sh
 
 # `names` of the jobs of one policy variant, in table order.
 job_names() {

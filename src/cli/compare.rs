@@ -38,18 +38,13 @@ pub(super) fn run_compare(args: &CompareArgs) -> Result<()> {
         (&b, &read_outcomes(&args.b)?),
     )
     .with_context(|| format!("comparing {a} with {b}"))?;
-    say!("{}", format_comparison(&comparison));
-    if let Some(path) = &args.csv {
-        eval::write_csv_rows(
-            path,
-            &[comparison],
-            true,
-            eval::compare::CSV_HEADER,
-            "comparison",
-        )?;
-        say!("appended to {}", path.display());
-    }
-    Ok(())
+    let text = format_comparison(&comparison);
+    report(
+        args,
+        &text,
+        comparison,
+        (eval::compare::CSV_HEADER, "comparison"),
+    )
 }
 
 /// `compare A B --against A0 B0`: A's change from A0 against B's change from B0.
@@ -63,16 +58,28 @@ fn run_drop_comparison(args: &CompareArgs, references: &[PathBuf]) -> Result<()>
         .collect::<Result<Vec<_>>>()?;
     let comparison =
         DropComparison::new(std::array::from_fn(|i| (names[i].as_str(), &outcomes[i])))
-            .with_context(|| format!("comparing {} against {}", names[0], names[1]))?;
-    say!("{}", format_drop_comparison(&comparison));
+            .with_context(|| {
+                format!(
+                    "comparing {} and {} against {} and {}",
+                    names[0], names[2], names[1], names[3]
+                )
+            })?;
+    let text = format_drop_comparison(&comparison);
+    let csv = (eval::compare::DROP_CSV_HEADER, "drop comparison");
+    report(args, &text, comparison, csv)
+}
+
+/// Prints a comparison's report and, with `--csv`, appends its row under `header` (the `what`
+/// CSV of this version).
+fn report<T: serde::Serialize>(
+    args: &CompareArgs,
+    text: &str,
+    row: T,
+    (header, what): (&str, &str),
+) -> Result<()> {
+    say!("{text}");
     if let Some(path) = &args.csv {
-        eval::write_csv_rows(
-            path,
-            &[comparison],
-            true,
-            eval::compare::DROP_CSV_HEADER,
-            "drop comparison",
-        )?;
+        eval::write_csv_rows(path, &[row], true, header, what)?;
         say!("appended to {}", path.display());
     }
     Ok(())
