@@ -95,6 +95,24 @@ fn screenshot(
     Some(std::fs::read(&png).unwrap())
 }
 
+/// Copies the screenshots and SVGs of a failed check out of the temporary folder (which is
+/// deleted when the test ends) into cargo's per-test scratch folder, and returns where.
+fn keep_evidence(work: &Path) -> PathBuf {
+    let kept = Path::new(env!("CARGO_TARGET_TMPDIR")).join("browser_failure");
+    let _ = std::fs::remove_dir_all(&kept);
+    std::fs::create_dir_all(&kept).unwrap();
+    for entry in std::fs::read_dir(work).unwrap().flatten() {
+        let path = entry.path();
+        if matches!(
+            path.extension().and_then(|e| e.to_str()),
+            Some("png" | "svg")
+        ) {
+            std::fs::copy(&path, kept.join(entry.file_name())).unwrap();
+        }
+    }
+    kept
+}
+
 /// The `width` and `height` attributes of the SVG's root element (px).
 fn svg_size(svg: &str) -> (u32, u32) {
     let attr = |name: &str| -> u32 {
@@ -187,7 +205,8 @@ fn the_animation_shows_each_recorded_step_at_its_time_in_chromium() {
             assert!(
                 matching.len() == 1,
                 "at {at_ms} ms the animation is not the still of step {step} or a neighbour \
-                 (matches: {matching:?})"
+                 (matches: {matching:?}); the screenshots and SVGs are kept in {}",
+                keep_evidence(&work).display()
             );
             shown_steps.push(matching[0]);
             stills_of_shown.push(stills.into_iter().find(|(k, _)| *k == step).unwrap().1);
