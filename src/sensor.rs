@@ -244,14 +244,7 @@ mod tests {
         w.robot.position = Vec2::ZERO;
         w.robot.heading = 0.0;
         for (h, p) in w.humans.iter_mut().zip(humans) {
-            *h = Human {
-                position: *p,
-                velocity: Vec2::ZERO,
-                goal: *p,
-                radius: 0.3,
-                v_pref: 1.0,
-                generation: 0,
-            };
+            *h = Human::standing(*p);
         }
         w
     }

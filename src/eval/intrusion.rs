@@ -115,14 +115,9 @@ mod tests {
     use super::*;
 
     fn human(x: f64, generation: u32) -> Human {
-        let p = Vec2::new(x, 0.0);
         Human {
-            position: p,
-            velocity: Vec2::ZERO,
-            goal: p,
-            radius: 0.3,
-            v_pref: 1.0,
             generation,
+            ..Human::standing(Vec2::new(x, 0.0))
         }
     }
 

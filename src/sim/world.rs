@@ -44,6 +44,22 @@ pub struct Human {
     pub generation: u32,
 }
 
+#[cfg(test)]
+impl Human {
+    /// A person standing still at `position`, for scripted test scenes: radius 0.3 m, preferred
+    /// speed 1 m/s, first generation.
+    pub(crate) fn standing(position: Vec2) -> Self {
+        Self {
+            position,
+            velocity: Vec2::ZERO,
+            goal: position,
+            radius: 0.3,
+            v_pref: 1.0,
+            generation: 0,
+        }
+    }
+}
+
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Robot {
     pub position: Vec2,

@@ -147,23 +147,12 @@ fn scripted(human: Human, robot_pos: Vec2, goal: Vec2) -> World {
     w
 }
 
-fn standing_human(p: Vec2) -> Human {
-    Human {
-        position: p,
-        velocity: Vec2::ZERO,
-        goal: p,
-        radius: 0.3,
-        v_pref: 1.0,
-        generation: 0,
-    }
-}
-
 #[test]
 fn pass_through_within_one_step_is_a_collision() {
     // A fast robot jumps from x = 0 to x = 2 in one step past a human standing at x = 1:
     // both end points are 1 m from the human's centre (gap 0.4 m), the midpoint is on it.
     let mut w = scripted(
-        standing_human(Vec2::new(1.0, 0.0)),
+        Human::standing(Vec2::new(1.0, 0.0)),
         Vec2::new(0.0, 0.0),
         Vec2::new(5.0, 5.0),
     );
@@ -184,14 +173,14 @@ fn a_collision_names_the_human_touched_first() {
     w.robot.goal = Vec2::new(-5.0, 5.0);
     w.robot.v_max = 8.0;
     // Both lie on the robot's path; slot 1 is nearer, so it is touched first.
-    w.humans[0] = standing_human(Vec2::new(1.5, 0.0));
-    w.humans[1] = standing_human(Vec2::new(0.9, 0.0));
+    w.humans[0] = Human::standing(Vec2::new(1.5, 0.0));
+    w.humans[1] = Human::standing(Vec2::new(0.9, 0.0));
     let report = w.step(Vec2::new(8.0, 0.0));
     assert_eq!(report.outcome, Some(Outcome::Collision));
     assert_eq!(report.collided_with, Some(1));
     // No collision, no human named.
     let mut w = scripted(
-        standing_human(Vec2::new(-5.0, -5.0)),
+        Human::standing(Vec2::new(-5.0, -5.0)),
         Vec2::ZERO,
         Vec2::new(5.0, 5.0),
     );
@@ -201,14 +190,14 @@ fn a_collision_names_the_human_touched_first() {
 #[test]
 fn passing_the_goal_within_one_step_is_a_success() {
     let mut w = scripted(
-        standing_human(Vec2::new(-5.0, -5.0)),
+        Human::standing(Vec2::new(-5.0, -5.0)),
         Vec2::new(0.0, 0.0),
         Vec2::new(0.125, 0.0),
     );
     assert_eq!(w.step(Vec2::new(1.0, 0.0)).outcome, Some(Outcome::Success));
     // Overshoot: the step ends 1 m beyond the goal, farther than the robot radius.
     let mut w = scripted(
-        standing_human(Vec2::new(-5.0, -5.0)),
+        Human::standing(Vec2::new(-5.0, -5.0)),
         Vec2::new(0.0, 0.0),
         Vec2::new(1.0, 0.0),
     );
@@ -225,7 +214,7 @@ fn passing_the_goal_within_one_step_is_a_success() {
 fn earlier_event_decides_when_both_happen_in_one_step() {
     // Goal at x = 0.5, human beyond it at x = 1.5: the goal is reached first.
     let mut w = scripted(
-        standing_human(Vec2::new(1.5, 0.0)),
+        Human::standing(Vec2::new(1.5, 0.0)),
         Vec2::new(0.0, 0.0),
         Vec2::new(0.5, 0.0),
     );
@@ -233,7 +222,7 @@ fn earlier_event_decides_when_both_happen_in_one_step() {
     assert_eq!(w.step(Vec2::new(8.0, 0.0)).outcome, Some(Outcome::Success));
     // Human at x = 0.5, goal beyond it: collision first.
     let mut w = scripted(
-        standing_human(Vec2::new(0.5, 0.0)),
+        Human::standing(Vec2::new(0.5, 0.0)),
         Vec2::new(-0.7, 0.0),
         Vec2::new(1.5, 0.0),
     );
@@ -346,7 +335,7 @@ fn humans_ignore_the_robot() {
 fn reactive_humans_give_way_to_a_robot_in_their_path() {
     // A human walking at 1 m/s along x toward a robot standing 4 m ahead, on its line.
     let walker = || {
-        let mut h = standing_human(Vec2::new(-4.0, 0.0));
+        let mut h = Human::standing(Vec2::new(-4.0, 0.0));
         h.goal = Vec2::new(8.0, 0.0);
         h
     };
@@ -377,7 +366,7 @@ fn reactive_humans_give_way_to_a_robot_in_their_path() {
 
 #[test]
 fn humans_cruise_at_their_preferred_speed_only_when_asked() {
-    let mut fast = standing_human(Vec2::new(-4.0, 3.0));
+    let mut fast = Human::standing(Vec2::new(-4.0, 3.0));
     fast.goal = Vec2::new(8.0, 3.0);
     fast.v_pref = 2.0;
     let speed = |cruise: bool| {
@@ -392,7 +381,7 @@ fn humans_cruise_at_their_preferred_speed_only_when_asked() {
 
 #[test]
 fn human_pref_velocity_is_unit_far_and_raw_near() {
-    let mut h = standing_human(Vec2::ZERO);
+    let mut h = Human::standing(Vec2::ZERO);
     h.goal = Vec2::new(3.0, 4.0);
     assert!((human_pref_velocity(&h).norm() - 1.0).abs() < 1e-12);
     h.goal = Vec2::new(0.3, 0.4);
