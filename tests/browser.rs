@@ -1,7 +1,7 @@
 //! The animated SVG in a real browser: headless Chromium (`/usr/bin/chromium`, or the path in
-//! `BNBRL_CHROMIUM`). Screenshots of the animation taken at two times are pixel for pixel the
-//! stills (`render --animate --frame K`) of the steps the recording holds at those times, and
-//! differ from each other. Where no browser is installed, or the browser hangs (killed after
+//! `BNBRL_CHROMIUM`). Screenshots of the animation taken at two times show the stills
+//! (`render --animate --frame K`) of the steps the recording holds at those times, and differ
+//! from each other. Where no browser is installed, or the browser hangs (killed after
 //! `SCREENSHOT_LIMIT_S`), the test prints that it skipped and passes: it checks the SVG, not
 //! the machine's browser. CI runs it on a machine with Chromium (Debian package `chromium`).
 
@@ -122,6 +122,94 @@ fn svg_size(svg: &str) -> (u32, u32) {
     (attr("width"), attr("height"))
 }
 
+/// The PNG's rows of pixels (RGBA or RGB bytes, as the file holds them).
+fn pixel_rows(png_bytes: &[u8]) -> Vec<Vec<u8>> {
+    let decoder = png::Decoder::new(std::io::Cursor::new(png_bytes));
+    let mut reader = decoder.read_info().expect("chromium wrote a PNG");
+    let mut buffer = vec![0; reader.output_buffer_size().expect("a PNG of sane size")];
+    let frame = reader.next_frame(&mut buffer).expect("the PNG decodes");
+    buffer[..frame.buffer_size()]
+        .chunks(frame.line_size)
+        .map(<[u8]>::to_vec)
+        .collect()
+}
+
+/// How many pixel rows differ between two screenshots of one size (all of them when the sizes
+/// differ).
+fn rows_differing(a: &[Vec<u8>], b: &[Vec<u8>]) -> usize {
+    if a.len() != b.len() {
+        return a.len().max(b.len());
+    }
+    a.iter().zip(b).filter(|(x, y)| x != y).count()
+}
+
+/// Which of the candidate stills `shown` is, or why none: the nearest still must differ from
+/// the screenshot in at most [`NEAR_ROWS`] of its rows and in at most a tenth of the rows that
+/// separate the screenshot from every other candidate. Under load, Chromium sometimes
+/// anti-aliases a few line edges differently (seen: 27 of 1,193 rows differing from the right
+/// step, against about 1,000 from its neighbours), so byte-equal PNGs are too strict.
+fn nearest_still(shown: &[u8], stills: &[(u64, Vec<u8>)]) -> Result<u64, String> {
+    let shown = pixel_rows(shown);
+    let mut distances: Vec<(usize, u64)> = stills
+        .iter()
+        .map(|(step, png)| (rows_differing(&shown, &pixel_rows(png)), *step))
+        .collect();
+    distances.sort_unstable();
+    let (best, step) = distances[0];
+    let limit = (shown.len() as f64 * NEAR_ROWS) as usize;
+    let runner_up = distances.get(1).map_or(usize::MAX, |d| d.0);
+    if best <= limit && best.saturating_mul(10) <= runner_up {
+        Ok(step)
+    } else {
+        Err(format!(
+            "rows differing from each still (rows, step): {distances:?}; at most {limit} from \
+             the nearest and a tenth of the next are allowed"
+        ))
+    }
+}
+
+/// The share of a screenshot's rows that may differ from the still it shows.
+const NEAR_ROWS: f64 = 0.05;
+
+#[test]
+fn the_still_nearest_a_screenshot_is_found_only_with_a_clear_margin() {
+    let encode = |rows: &[[u8; 3]]| {
+        let mut out = Vec::new();
+        let mut encoder = png::Encoder::new(&mut out, 1, rows.len() as u32);
+        encoder.set_color(png::ColorType::Rgb);
+        let mut writer = encoder.write_header().unwrap();
+        writer.write_image_data(rows.as_flattened()).unwrap();
+        writer.finish().unwrap();
+        out
+    };
+    let black = [[0u8; 3]; 100];
+    let mut two_rows_off = black;
+    two_rows_off[10] = [9, 9, 9];
+    two_rows_off[20] = [9, 9, 9];
+    let white = [[255u8; 3]; 100];
+    let mut half_white = white;
+    half_white[..50].copy_from_slice(&black[..50]);
+    let stills = vec![
+        (1, encode(&white)),
+        (2, encode(&black)),
+        (3, encode(&half_white)),
+    ];
+    assert_eq!(nearest_still(&encode(&black), &stills), Ok(2));
+    assert_eq!(nearest_still(&encode(&two_rows_off), &stills), Ok(2));
+    // Far from every still: no match.
+    let mut quarter_white = black;
+    quarter_white[..25].copy_from_slice(&white[..25]);
+    assert!(nearest_still(&encode(&quarter_white), &stills).is_err());
+    // Near two stills, without a tenfold margin between them: no match.
+    let mut one_row_off = black;
+    one_row_off[30] = [9, 9, 9];
+    let close = vec![(1, encode(&black)), (2, encode(&two_rows_off))];
+    assert!(nearest_still(&encode(&one_row_off), &close).is_err());
+    // Two candidates equally near: no match.
+    let twins = vec![(1, encode(&black)), (2, encode(&black))];
+    assert!(nearest_still(&encode(&two_rows_off), &twins).is_err());
+}
+
 #[test]
 fn the_animation_shows_each_recorded_step_at_its_time_in_chromium() {
     let Some(browser) = chromium() else {
@@ -177,8 +265,8 @@ fn the_animation_shows_each_recorded_step_at_its_time_in_chromium() {
     let checked = (|| -> Option<()> {
         // Headless Chromium's virtual clock lands within about one step of the time asked for
         // (seen: 2,300 ms showing step 10 and 2,375 ms step 9), so each screenshot must be
-        // exactly the still of its step or of a neighbour, and the two must show different
-        // steps in order. A browser's first screenshot on a fresh machine can be painted
+        // the still of its step or of a neighbour (see `nearest_still`), and the two must show
+        // different steps in order. A browser's first screenshot on a fresh machine can be painted
         // before its fonts are ready (seen once in CI): one warm-up screenshot first, and up
         // to three tries each.
         let dt_ms = 250;
@@ -190,25 +278,22 @@ fn the_animation_shows_each_recorded_step_at_its_time_in_chromium() {
             let stills = (step - 1..=step + 1)
                 .map(|k| still(k).map(|png| (k, png)))
                 .collect::<Option<Vec<(u64, Vec<u8>)>>>()?;
-            let mut matching = Vec::new();
+            let mut matching = Err(String::new());
             for _ in 0..3 {
                 let shown = screenshot(&browser, &animated, size, at_ms, &work)?;
-                matching = stills
-                    .iter()
-                    .filter(|(_, png)| *png == shown)
-                    .map(|(k, _)| *k)
-                    .collect();
-                if !matching.is_empty() {
+                matching = nearest_still(&shown, &stills);
+                if matching.is_ok() {
                     break;
                 }
             }
-            assert!(
-                matching.len() == 1,
-                "at {at_ms} ms the animation is not the still of step {step} or a neighbour \
-                 (matches: {matching:?}); the screenshots and SVGs are kept in {}",
-                keep_evidence(&work).display()
-            );
-            shown_steps.push(matching[0]);
+            let shown_step = matching.unwrap_or_else(|why| {
+                panic!(
+                    "at {at_ms} ms the animation is not the still of step {step} or a \
+                     neighbour ({why}); the screenshots and SVGs are kept in {}",
+                    keep_evidence(&work).display()
+                )
+            });
+            shown_steps.push(shown_step);
             stills_of_shown.push(stills.into_iter().find(|(k, _)| *k == step).unwrap().1);
         }
         assert!(
