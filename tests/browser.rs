@@ -135,19 +135,31 @@ fn pixel_rows(png_bytes: &[u8]) -> Vec<Vec<u8>> {
 }
 
 /// How many pixel rows differ between two screenshots of one size (all of them when the sizes
-/// differ).
+/// differ): rows with a colour channel more than [`ANTIALIAS_LEVELS`] apart.
 fn rows_differing(a: &[Vec<u8>], b: &[Vec<u8>]) -> usize {
     if a.len() != b.len() {
         return a.len().max(b.len());
     }
-    a.iter().zip(b).filter(|(x, y)| x != y).count()
+    let apart = |x: &Vec<u8>, y: &Vec<u8>| {
+        x.len() != y.len()
+            || x.iter()
+                .zip(y)
+                .any(|(p, q)| p.abs_diff(*q) > ANTIALIAS_LEVELS)
+    };
+    a.iter().zip(b).filter(|(x, y)| apart(x, y)).count()
 }
+
+/// Colour levels (of 255) by which Chromium's anti-aliasing of one edge may vary between
+/// paintings of the same picture (seen: 1–3, on 121 of 1,193 rows of the right step). A human
+/// moving between steps changes pixels by 50 levels or more (grey on white).
+const ANTIALIAS_LEVELS: u8 = 12;
 
 /// Which of the candidate stills `shown` is, or why none: the nearest still must differ from
 /// the screenshot in at most [`NEAR_ROWS`] of its rows and in at most a tenth of the rows that
 /// separate the screenshot from every other candidate. Under load, Chromium sometimes
-/// anti-aliases a few line edges differently (seen: 27 of 1,193 rows differing from the right
-/// step, against about 1,000 from its neighbours), so byte-equal PNGs are too strict.
+/// anti-aliases a few line edges differently (seen: 27 and 121 of 1,193 rows differing by a
+/// few levels from the right step, against 850–1,000 from its neighbours), so byte-equal PNGs
+/// are too strict.
 fn nearest_still(shown: &[u8], stills: &[(u64, Vec<u8>)]) -> Result<u64, String> {
     let shown = pixel_rows(shown);
     let mut distances: Vec<(usize, u64)> = stills
@@ -184,8 +196,8 @@ fn the_still_nearest_a_screenshot_is_found_only_with_a_clear_margin() {
     };
     let black = [[0u8; 3]; 100];
     let mut two_rows_off = black;
-    two_rows_off[10] = [9, 9, 9];
-    two_rows_off[20] = [9, 9, 9];
+    two_rows_off[10] = [99, 99, 99];
+    two_rows_off[20] = [99, 99, 99];
     let white = [[255u8; 3]; 100];
     let mut half_white = white;
     half_white[..50].copy_from_slice(&black[..50]);
@@ -196,13 +208,23 @@ fn the_still_nearest_a_screenshot_is_found_only_with_a_clear_margin() {
     ];
     assert_eq!(nearest_still(&encode(&black), &stills), Ok(2));
     assert_eq!(nearest_still(&encode(&two_rows_off), &stills), Ok(2));
+    // Anti-aliasing noise of a few levels on every row is no difference at all.
+    let mut faint_everywhere = black;
+    faint_everywhere.iter_mut().for_each(|p| *p = [3, 0, 2]);
+    let black_png = pixel_rows(&encode(&black));
+    assert_eq!(
+        rows_differing(&pixel_rows(&encode(&faint_everywhere)), &black_png),
+        0
+    );
+    let exact = vec![(2, encode(&black)), (3, encode(&two_rows_off))];
+    assert_eq!(nearest_still(&encode(&faint_everywhere), &exact), Ok(2));
     // Far from every still: no match.
     let mut quarter_white = black;
     quarter_white[..25].copy_from_slice(&white[..25]);
     assert!(nearest_still(&encode(&quarter_white), &stills).is_err());
     // Near two stills, without a tenfold margin between them: no match.
     let mut one_row_off = black;
-    one_row_off[30] = [9, 9, 9];
+    one_row_off[30] = [99, 99, 99];
     let close = vec![(1, encode(&black)), (2, encode(&two_rows_off))];
     assert!(nearest_still(&encode(&one_row_off), &close).is_err());
     // Two candidates equally near: no match.
