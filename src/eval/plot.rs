@@ -231,11 +231,13 @@ fn draw_panel(
 }
 
 /// The chart of the bar figures: one category per label on x (labelled at its middle, spanning
-/// [i, i + 1)), SR 0–100 % on y, its mesh drawn.
+/// [i, i + 1)), SR 0–100 % on y, its mesh drawn. `headroom_pct` extends y above 100 % without
+/// labels there: room for a legend where bars near 100 % fill every corner.
 pub(super) fn sr_by_category<'a, 'b>(
     root: &'a DrawingArea<SVGBackend<'b>, Shift>,
     caption: String,
     labels: Vec<String>,
+    headroom_pct: f64,
 ) -> Result<
     ChartContext<'a, SVGBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
     DrawingAreaErrorKind<std::io::Error>,
@@ -245,7 +247,7 @@ pub(super) fn sr_by_category<'a, 'b>(
         .margin(14)
         .x_label_area_size(40)
         .y_label_area_size(50)
-        .build_cartesian_2d(0.0..labels.len() as f64, 0.0..100.0)?;
+        .build_cartesian_2d(0.0..labels.len() as f64, 0.0..100.0 + headroom_pct)?;
     let count = labels.len();
     chart
         .configure_mesh()
@@ -256,6 +258,13 @@ pub(super) fn sr_by_category<'a, 'b>(
             let i = x.floor() as usize;
             if (x - x.floor() - 0.5).abs() < 0.26 && i < labels.len() {
                 labels[i].clone()
+            } else {
+                String::new()
+            }
+        })
+        .y_label_formatter(&|y| {
+            if *y <= 100.0 + 1e-9 {
+                format!("{y:.1}")
             } else {
                 String::new()
             }
@@ -289,6 +298,7 @@ pub fn plot_blink(rows: &[EvalRow], out: &Path) -> Result<()> {
                 "Blink scenario at FoV {fov}°: SR without / with blink, and the paper's blink SR"
             ),
             policies.clone(),
+            0.0,
         )
         .map_err(err)?;
         let without = RGBColor(120, 150, 200);

@@ -28,10 +28,16 @@ pub fn plot_robustness(rows: &[EvalRow], out: &Path) -> Result<()> {
         let err = |e: DrawingAreaErrorKind<std::io::Error>| anyhow::anyhow!("drawing: {e}");
         root.fill(&WHITE).map_err(err)?;
         let fov = rows[0].fov_deg;
+        // The legend sits above 100 %: the reactive scenario's bars reach it in every group and
+        // the standard ones near it, so no corner inside 0–100 % is free. About 15 px a policy
+        // and 30 px of frame, on a plot ≈ 460 px high.
+        let legend_px = 15.0 * policies.len() as f64 + 30.0;
+        let headroom_pct = 100.0 * legend_px / (460.0 - legend_px).max(100.0);
         let mut chart = sr_by_category(
             &root,
             format!("Stress scenarios at FoV {fov}°: SR and its 95 % interval"),
             scenarios.clone(),
+            headroom_pct,
         )
         .map_err(err)?;
         let width = 0.8 / policies.len() as f64;
@@ -130,5 +136,40 @@ mod tests {
             .sum();
         assert_eq!(bars, 5 + 2, "{svg}");
         assert!(plot_robustness(&[], &out).is_err());
+    }
+
+    /// The value of `name="…"` in `element`.
+    fn attribute(element: &str, name: &str) -> f64 {
+        let start = element.find(&format!(" {name}=\"")).unwrap() + name.len() + 3;
+        let len = element[start..].find('"').unwrap();
+        element[start..start + len].parse().unwrap()
+    }
+
+    #[test]
+    fn the_legend_sits_above_the_100_percent_line_clear_of_the_bars() {
+        let mut rows = Vec::new();
+        for p in ["orca", "gst_hh_attn", "bnbrl_plus", "bnbrl_plus+shield"] {
+            for s in ["standard", "reactive", "occlusion"] {
+                rows.push(row(p, s, 10));
+            }
+        }
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("robustness.svg");
+        plot_robustness(&rows, &out).unwrap();
+        let svg = std::fs::read_to_string(&out).unwrap();
+        // y of the 100 % tick label, in px from the top.
+        let label = svg.find("\n100.0\n").expect("a 100.0 label");
+        let text = &svg[svg[..label].rfind("<text").unwrap()..label];
+        let line_100 = attribute(text, "y");
+        let frame = svg
+            .lines()
+            .find(|l| l.starts_with("<rect") && l.contains("fill=\"none\" stroke=\"#000000\""))
+            .expect("the legend's frame");
+        let bottom = attribute(frame, "y") + attribute(frame, "height");
+        assert!(
+            bottom < line_100,
+            "legend bottom {bottom} px, 100 % at {line_100} px"
+        );
+        assert!(!svg.contains("\n120.0\n"), "no SR labels above 100 %");
     }
 }
