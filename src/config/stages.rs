@@ -354,7 +354,7 @@ mod tests {
     #[test]
     fn the_recipe_models_resolve_to_the_configs_they_were_trained_with() {
         let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-        for kind in ["bnbrl_plus", "bndnn"] {
+        for kind in ["bnbrl_plus", "bndnn", "bnbrl"] {
             let recipe = Config::load(&root.join(format!("configs/{kind}.toml"))).unwrap();
             let model = root.join(format!("models/{kind}"));
             let trained = [
@@ -392,23 +392,21 @@ mod tests {
         }
     }
 
-    /// BNBRL and DS-RNN ship at the paper's protocol budget (1.5M steps at 270° from
-    /// the start, synchronous PPO): their TRAINED.md rebuilds them from the recipe config with
+    /// DS-RNN ships at the paper's protocol budget (1.5M steps at 270° from the start,
+    /// synchronous PPO): its TRAINED.md rebuilds it from the recipe config with
     /// `--set train.stages=[] --set train.overlap_rollout=false --steps 1500000`.
     #[test]
-    fn the_protocol_models_are_the_recipe_configs_without_stages() {
+    fn the_protocol_model_is_the_recipe_config_without_stages() {
         let root = Path::new(env!("CARGO_MANIFEST_DIR"));
         let set = |flag: &str| flag.parse::<super::super::KeyOverride>().unwrap();
-        for kind in ["dsrnn", "bnbrl"] {
-            let mut c = Config::load_with_overrides(
-                &root.join(format!("configs/{kind}.toml")),
-                &[set("train.stages=[]"), set("train.overlap_rollout=false")],
-            )
-            .unwrap();
-            c.set_total_steps(1_500_000);
-            let mut saved = Config::load(&root.join(format!("models/{kind}/config.toml"))).unwrap();
-            saved.train.out_dir = c.train.out_dir.clone();
-            assert_eq!(c, saved, "{kind}");
-        }
+        let mut c = Config::load_with_overrides(
+            &root.join("configs/dsrnn.toml"),
+            &[set("train.stages=[]"), set("train.overlap_rollout=false")],
+        )
+        .unwrap();
+        c.set_total_steps(1_500_000);
+        let mut saved = Config::load(&root.join("models/dsrnn/config.toml")).unwrap();
+        saved.train.out_dir = c.train.out_dir.clone();
+        assert_eq!(c, saved);
     }
 }
